@@ -13,7 +13,7 @@ import sys
 
 from .errors import ShapeCollError
 
-COMMAND_MODULES = ("cli_match", "cli_correspond", "cli_bench")
+COMMAND_MODULES = ("cli_match", "cli_correspond")
 
 
 def build_parser() -> argparse.ArgumentParser:
