@@ -3,9 +3,15 @@
 match_collections(A, B) embeds each collection's shape differences (w.r.t. a base shape
 per collection) by classical MDS, aligns the two embeddings by Procrustes matching
 (core.procrustes), re-selects the base pair as the matched pair closest after alignment,
-and repeats until the base pair is stable (at most `MAX_BASE_ITERATIONS` rounds; when the
-base pair cycles, the round with the lowest alignment error among those whose base pair
-is matched to itself is kept).
+and repeats while that gives a new pair. At least MIN_BASE_PAIRS = 2 base pairs are compared:
+when the initial pair re-selects itself at once, the next-closest matched pair is probed;
+if its alignment error is lower the search goes on from there, otherwise it stops. Why: a
+true base pair can re-select itself with a poor alignment (on the ICT faces, base
+jawOpen/jawOpen stalls at e = 0.10 with two expressions swapped; the probe walks on to
+e = 0.03 and 20/20); a chain that has already moved compared pairs on its way. The kept
+round is, among those whose base pair is matched to itself by its own alignment
+(self-consistent), the one with the lowest alignment error (any round if none is). At most
+MAX_BASE_ITERATIONS + 1 rounds.
 
 inner_product "auto" rule: both the conformal and the area embeddings are aligned, and the
 one with the lower normalized alignment error e = ||R P - Q X||_F / (||P||_F + ||Q X||_F)
@@ -31,6 +37,7 @@ from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, shape_differences
 
 MAX_BASE_ITERATIONS = 6
+MIN_BASE_PAIRS = 2  # a base pair that re-selects itself at once is probed against another
 PARTIAL_RECENTERING_ROUNDS = 5
 MAX_DIMENSION = 10  # PM-SDP grows like d^4; the energy rule gives 3-8 in practice
 
@@ -184,37 +191,39 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
 
     rounds = []  # (base, chosen Alignment, {kind: Alignment})
     history = []
-    converged = False
-    for it in range(MAX_BASE_ITERATIONS):
+    probing = False
+    for it in range(MAX_BASE_ITERATIONS + 1):
         history.append(base)
         da, db = diffs(0, base[0]), diffs(1, base[1])
         small, large = (db, da) if swap else (da, db)
         t0 = time.perf_counter()
         als = {}
-        for j, kind in enumerate(kinds):
-            report(progress, "alignment", (it * len(kinds) + j) / (MAX_BASE_ITERATIONS * len(kinds)))
+        for kind in kinds:
+            report(progress, "alignment", it / (MAX_BASE_ITERATIONS + 1))
             als[kind] = align_embeddings(small, large, kind, settings.beta, certify=False)
         timings["alignment"] += time.perf_counter() - t0
         chosen = min(als.values(), key=lambda al: al.error)
         rounds.append((base, chosen, als))
-        i_small = int(np.argmin(chosen.procrustes.pair_distances))
-        j_large = int(chosen.procrustes.assignment[i_small])
-        new_base = (j_large, i_small) if swap else (i_small, j_large)
-        if new_base == base:
-            converged = True
+        if probing:  # a probe that does not lower the error ends the search
+            probing = False
+            earlier = [r for r in rounds[:-1] if _self_consistent(r[0], r[1], swap)] or rounds[:-1]
+            if chosen.error >= min(r[1].error for r in earlier):
+                break
+        proposals = _closest_pairs(chosen, swap)  # matched pairs, closest first
+        if proposals[0] not in history:
+            base = proposals[0]  # re-selection: the closest matched pair (METHOD.md step 6)
+            continue
+        # re-selection stalls (the base pair re-selected itself, or the chain cycles): when
+        # fewer than MIN_BASE_PAIRS pairs were compared, probe the next-closest matched pair
+        fresh = [p for p in proposals if p not in history]
+        if len(set(history)) >= MIN_BASE_PAIRS or not fresh:
             break
-        if new_base in history:  # cycling: keep the best round seen
-            break
-        base = new_base
+        probing, base = True, fresh[0]
     report(progress, "alignment", 1.0)
-    # converged: the last round's base pair re-selected itself; otherwise (cycle or cap)
     # keep, among the rounds whose base pair is matched to itself by its own alignment
     # (self-consistent), the one with the lowest alignment error (any round if none is)
-    if converged:
-        final_base, chosen, als = rounds[-1]
-    else:
-        consistent = [r for r in rounds if _self_consistent(r[0], r[1], swap)]
-        final_base, chosen, als = min(consistent or rounds, key=lambda r: r[1].error)
+    consistent = [r for r in rounds if _self_consistent(r[0], r[1], swap)]
+    final_base, chosen, als = min(consistent or rounds, key=lambda r: r[1].error)
     if certify:
         t0 = time.perf_counter()
         report(progress, "certificate (PM-SDP)", 0.0)
@@ -250,6 +259,14 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         alignment_errors={k: al.error for k, al in als.items()}, settings=settings.to_dict(),
     )
 
+
+
+def _closest_pairs(al: Alignment, swap: bool) -> list[tuple[int, int]]:
+    """The alignment's matched pairs as (index in A, index in B), closest first."""
+    order = np.argsort(al.procrustes.pair_distances, kind="stable")
+    pairs = [(int(al.procrustes.assignment[i]), int(i)) if swap else (int(i), int(al.procrustes.assignment[i]))
+             for i in order]
+    return pairs
 
 
 def _self_consistent(base: tuple[int, int], al: Alignment, swap: bool) -> bool:

@@ -20,6 +20,7 @@ EXPERIMENTS = (
     "sbc14",             # matching accuracy vs SBC14 for collection sizes 5-40
     "extra_shapes",      # accuracy as one collection grows from n to 2n (Figure 4.7)
     "inner_products",    # area vs conformal, SPD vs Euclidean, accuracy vs dimension
+    "auto_rule",         # the evidence behind --inner-product auto
     "p2p",               # geodesic-error and distortion curves incl. the pyFM baseline
     "blender_baseline",  # Blender's Data Transfer (+ ZoomOut) with turned targets
     "wrong_matches",     # map quality with 10-60 % wrong matches

@@ -193,3 +193,24 @@ def test_ict_identities_auto_choice_recorded():
     assert set(r.alignment_errors) == {"conformal", "area"}
     assert r.inner_product == min(r.alignment_errors, key=r.alignment_errors.get)
     assert r.inner_product in r.inner_product_reason
+
+
+def test_auto_keeps_the_kind_that_transfers_on_ict_expressions():
+    """The auto rule's point, on real data: from base pair (0, 0) of the 20-expression ICT
+    pair, one round with area differences matches at most half right while conformal
+    matches nearly all; auto keeps conformal and ends 20/20. (On cat/lion it keeps area,
+    which is the better one there: evaluation/auto_rule.py prints both.)"""
+    import ict
+
+    from core.matching import align_embeddings
+    from core.shape_difference import shape_differences
+
+    A, B, perm = ict.ict_face_collections(n_expressions=20, seed=0)
+    settings, cache = MethodSettings(), SpectralCache()
+    da, db = shape_differences(A, 0, settings, cache), shape_differences(B, 0, settings, cache)
+    acc = {k: int(np.sum(align_embeddings(da, db, k, settings.beta, certify=False).procrustes.assignment
+                         == np.arange(20))) for k in ("conformal", "area")}
+    assert acc["area"] <= 10 and acc["conformal"] >= 17, acc
+    r = match_collections(A, B, settings, cache=cache, initial_base=(0, 0), certify=False)
+    assert r.inner_product == "conformal", r.inner_product_reason
+    assert accuracy(r.matches) == 20, r.matches
