@@ -1,5 +1,5 @@
 """`python -m core match A_DIR B_DIR -o OUT_DIR [--maps-a DIR] [--maps-b DIR]
-[--inner-product conformal|area|auto] [--seed N]`
+[--inner-product conformal|area|extrinsic|auto] [--seed N]`
 
 Reads two collections (mesh files of each directory sorted by name; optional vertex maps
 `<file stem>.txt`), matches them (core.matching.match_collections) and writes
@@ -31,7 +31,7 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--out", dest="out_dir", required=True, metavar="OUT_DIR", help="output directory")
     p.add_argument("--maps-a", metavar="DIR", default=None, help="vertex maps of A's shapes to A's first shape")
     p.add_argument("--maps-b", metavar="DIR", default=None, help="vertex maps of B's shapes to B's first shape")
-    p.add_argument("--inner-product", choices=("conformal", "area", "auto"), default=None,
+    p.add_argument("--inner-product", choices=("conformal", "area", "extrinsic", "auto"), default=None,
                    help=f"shape-difference type (default: {MethodSettings().inner_product})")
     p.add_argument("--seed", type=int, default=None, help="seed of the random initial base pair")
     global cli_correspond

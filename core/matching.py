@@ -13,8 +13,13 @@ round is, among those whose base pair is matched to itself by its own alignment
 (self-consistent), the one with the lowest alignment error (any round if none is). At most
 MAX_BASE_ITERATIONS + 1 rounds.
 
-inner_product "auto" rule: both the conformal and the area embeddings are aligned, and the
-one with the lower normalized alignment error e = ||R P - Q X||_F / (||P||_F + ||Q X||_F)
+inner_product "extrinsic" (core.extrinsic_difference): where the shape's parts are, in the
+base shape's basis, compared by the Bures-Wasserstein distance; for bodies made of rigid
+pieces (Mixamo robots), whose intrinsic differences barely change with the pose.
+
+inner_product "auto" rule: the conformal and the area embeddings (and the extrinsic one
+when a collection's shapes are made of several connected pieces) are aligned, and the
+one with the lowest normalized alignment error e = ||R P - Q X||_F / (||P||_F + ||Q X||_F)
 is kept (per round; the result says which and records both errors). Both embeddings are
 scaled to unit RMS point norm before alignment, so e compares like with like. With
 collections of different sizes the larger embedding is re-centred and re-scaled on the
@@ -30,6 +35,7 @@ import numpy as np
 from .collection import Collection
 from .embedding import classical_mds, common_dimension, distance_matrix
 from .errors import CollectionError
+from .extrinsic_difference import extrinsic_differences, extrinsic_distance_matrix, n_pieces
 from .laplacian import SpectralCache, mesh_key
 from .procrustes import ProcrustesResult, procrustes_match
 from .progress import report
@@ -40,6 +46,7 @@ MAX_BASE_ITERATIONS = 6
 MIN_BASE_PAIRS = 2  # a base pair that re-selects itself at once is probed against another
 PARTIAL_RECENTERING_ROUNDS = 5
 MAX_DIMENSION = 10  # PM-SDP grows like d^4; the energy rule gives 3-8 in practice
+INNER_PRODUCTS = ("conformal", "area", "extrinsic", "auto")
 
 
 @dataclass
@@ -110,8 +117,19 @@ def collection_key(col: Collection) -> str:
 
 
 def _embedding(diffs: ShapeDifferences, inner_product: str) -> tuple[np.ndarray, np.ndarray]:
+    if inner_product == "extrinsic":
+        return classical_mds(extrinsic_distance_matrix(diffs.extrinsic))
     ops = diffs.conformal if inner_product == "conformal" else diffs.area
     return classical_mds(distance_matrix(ops, inner_product))
+
+
+def auto_kinds(A: Collection, B: Collection, cache: SpectralCache) -> list[str]:
+    """The inner products the "auto" rule compares: conformal and area, plus extrinsic when
+    the shapes of A or B are made of several connected pieces (welded mesh of shape 0)."""
+    kinds = ["conformal", "area"]
+    if any(n_pieces(cache.operator(col.shapes[0])) > 1 for col in (A, B)):
+        kinds.append("extrinsic")
+    return kinds
 
 
 def _scaled(Xc: np.ndarray) -> np.ndarray:
@@ -161,8 +179,8 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     progress(stage, fraction) is called during long steps and may raise Cancelled.
     """
     settings = settings or MethodSettings()
-    if settings.inner_product not in ("conformal", "area", "auto"):
-        raise ValueError(f"inner_product must be conformal, area or auto, not {settings.inner_product!r}")
+    if settings.inner_product not in INNER_PRODUCTS:
+        raise ValueError(f"inner_product must be one of {', '.join(INNER_PRODUCTS)}, not {settings.inner_product!r}")
     cache = cache or SpectralCache(settings.laplacian)
     for col in (A, B):
         if len(col) < 2:
@@ -176,18 +194,23 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         base = (int(initial_base[0]), int(initial_base[1]))
         if not (0 <= base[0] < len(A) and 0 <= base[1] < len(B)):
             raise ValueError(f"initial_base {base} out of range for {len(A)} x {len(B)} shapes")
-    kinds = ["conformal", "area"] if settings.inner_product == "auto" else [settings.inner_product]
+    kinds = auto_kinds(A, B, cache) if settings.inner_product == "auto" else [settings.inner_product]
     diff_cache = cache.differences  # reused across calls with the same cache
     col_keys = (collection_key(A), collection_key(B))
 
     def diffs(which: int, b: int) -> ShapeDifferences:
         key = (col_keys[which], b, int(settings.k1), settings.k2)
+        col = A if which == 0 else B
         if key not in diff_cache:
             t0 = time.perf_counter()
-            col = A if which == 0 else B
             diff_cache[key] = shape_differences(col, b, settings, cache, progress)
             timings["shape_differences"] += time.perf_counter() - t0
-        return diff_cache[key]
+        d = diff_cache[key]
+        if "extrinsic" in kinds and d.extrinsic is None:
+            t0 = time.perf_counter()
+            d.extrinsic = extrinsic_differences(col, b, settings, cache, progress)
+            timings["shape_differences"] += time.perf_counter() - t0
+        return d
 
     rounds = []  # (base, chosen Alignment, {kind: Alignment})
     history = []
@@ -242,10 +265,9 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         matches = [(int(res.assignment[i]), i) for i in range(len(B))]
     else:
         matches = [(i, int(res.assignment[i])) for i in range(len(A))]
-    if len(kinds) == 2:
-        ec, ea = als["conformal"].error, als["area"].error
-        reason = (f"auto: lower normalized alignment error with {chosen.inner_product} "
-                  f"(conformal {ec:.4f}, area {ea:.4f})")
+    if settings.inner_product == "auto":
+        errs = ", ".join(f"{k} {als[k].error:.4f}" for k in kinds)
+        reason = f"auto: lowest normalized alignment error with {chosen.inner_product} ({errs})"
     else:
         reason = f"requested: {chosen.inner_product}"
     da, db = diffs(0, final_base[0]), diffs(1, final_base[1])

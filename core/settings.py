@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 class MethodSettings:
     """Every tunable of the pipeline. Defaults are the method's; no per-data-set tuning.
 
-    inner_product: "conformal", "area" or "auto" (shape-difference type for matching)
+    inner_product: "conformal", "area", "extrinsic" or "auto" (shape-difference type for matching)
     beta: share of MDS energy kept when choosing the embedding dimension
     k1: basis size on base shapes; k2: basis size on other shapes (None: the k2 -> inf limit)
     alpha: weight of the Laplacian-commutativity regularizer in the inter-map

@@ -35,13 +35,16 @@ class ShapeDifferences:
     """Shape differences of every shape of a collection w.r.t. shape `base`.
 
     basis: first k1 eigenpairs of the base shape (the basis C lives in);
-    area[i], conformal[i]: (k1, k1) V_{base,i}, R_{base,i} (identity-like for i == base).
+    area[i], conformal[i]: (k1, k1) V_{base,i}, R_{base,i} (identity-like for i == base);
+    extrinsic[i]: (k1, k1) E_{base,i} (core.extrinsic_difference), filled by core.matching
+    when the extrinsic inner product is used (None until then).
     """
 
     base: int
     basis: SpectralBasis
     area: list[np.ndarray]
     conformal: list[np.ndarray]
+    extrinsic: list[np.ndarray] | None = None
 
 
 def inverse_eigenvalues(basis: SpectralBasis) -> np.ndarray:

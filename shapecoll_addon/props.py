@@ -42,7 +42,8 @@ class ShapeCollMethod(bpy.types.PropertyGroup):
     inner_product: EnumProperty(
         name="Inner Product", default=_D.inner_product.upper(),
         items=[("AUTO", "Auto", "Choose per collection pair"), ("CONFORMAL", "Conformal", "Angle changes (poses)"),
-               ("AREA", "Area", "Area changes (body shapes)")])
+               ("AREA", "Area", "Area changes (body shapes)"),
+               ("EXTRINSIC", "Extrinsic", "Where the parts are (bodies made of rigid pieces)")])
     beta: FloatProperty(name="Beta", default=_D.beta, min=0.5, max=1.0,
                         description="Share of MDS energy kept when choosing the embedding dimension")
     k1: IntProperty(name="k1", default=_D.k1, min=5, max=300, description="Basis size on the base shapes")
