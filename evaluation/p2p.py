@@ -155,8 +155,8 @@ class MapScorer:
     def score(self, pm: PointMap, geodesic: bool = True) -> dict:
         """dict(geodesic: core.metrics.summary, geodesic_errors (len(rows),), score_p2p: (mean,
         <0.05, <0.1) or None, conformal / area: per-triangle distortion of B (m_B,),
-        conformal_median, area_median (over all triangles, +inf included), collapsed: share of
-        B's triangles whose image has zero area, seconds)."""
+        conformal_median, area_median (over the triangles whose image is not collapsed),
+        collapsed: share of B's triangles whose image has zero area, seconds)."""
         return self.score_all({"map": pm}, geodesic)["map"]
 
     def score_all(self, maps: dict, geodesic: bool = True) -> dict:
@@ -185,10 +185,11 @@ class MapScorer:
             conf = metrics.conformal_distortion(c.mesh_B, pts)
             area = metrics.area_distortion(c.mesh_B, pts, c.mesh_A)
             o["conformal"], o["area"] = conf[~np.isnan(conf)], area[~np.isnan(area)]
-            # medians over every triangle, collapsed ones (+inf) included: a vertex-to-vertex map
-            # collapses many triangles, and a median of the finite values alone would hide them
-            o["conformal_median"] = float(np.median(o["conformal"]))
-            o["area_median"] = float(np.median(o["area"]))
+            # medians over the triangles whose image is a proper triangle; the collapsed ones
+            # (+inf: a vertex-to-vertex map onto a finer or coarser mesh collapses many, e.g.
+            # half of them for lion -> cat even for the ground truth) are counted apart
+            o["conformal_median"] = metrics.summary(o["conformal"])["median"]
+            o["area_median"] = metrics.summary(o["area"])["median"]
             o["collapsed"] = float(np.mean(~np.isfinite(o["conformal"])))
             o["seconds"] = time.perf_counter() - t1 + t_geo / max(len(maps), 1)
         return out
@@ -288,8 +289,9 @@ def run_case(case: Case, args, out, workdir: str) -> dict:
                                                             truth_s["collapsed"], "-"])
     note = (f"Geodesic error / sqrt(area of A), heat method, on {n_geo} of {case.mesh_B.n_vertices} vertices of B; "
             f"score_p2p = ../shared/tools/score_p2p.py (Euclidean / sqrt(area), all vertices). Distortion per "
-            f"triangle of B: conformal = MIPS s1/s2 + s2/s1 - 2, area = |log(mapped / original area)| (unit areas); medians over all triangles, "
-            f"collapsed = share of triangles whose image has zero area (distortion +inf). "
+            f"triangle of B: conformal = MIPS s1/s2 + s2/s1 - 2, area = |log(mapped / original area)| (unit areas); medians over the triangles whose image "
+            f"is not collapsed; collapsed = share of triangles whose image has zero area (distortion +inf; the "
+            f"curves count them as above every value). "
             f"Ours: matching accuracy {info['matching_accuracy']:.3f} in {info['matching_s']:.1f} s, base pair "
             f"{tuple(info['base_pair'])}, maps carried to the scored pair {case.pair} by the intra-maps; seconds = "
             f"the correspondence stage (after matching) or pyFM's whole run. {load_note()}.")
