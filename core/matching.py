@@ -3,15 +3,15 @@
 match_collections(A, B) embeds each collection's shape differences (w.r.t. a base shape
 per collection) by classical MDS, aligns the two embeddings by Procrustes matching
 (core.procrustes), re-selects the base pair as the matched pair closest after alignment,
-and repeats while that gives a new pair. At least MIN_BASE_PAIRS = 2 base pairs are compared:
-when the initial pair re-selects itself at once, the next-closest matched pair is probed;
-if its alignment error is lower the search goes on from there, otherwise it stops. Why: a
-true base pair can re-select itself with a poor alignment (on the ICT faces, base
-jawOpen/jawOpen stalls at e = 0.10 with two expressions swapped; the probe walks on to
-e = 0.03 and 20/20); a chain that has already moved compared pairs on its way. The kept
-round is, among those whose base pair is matched to itself by its own alignment
-(self-consistent), the one with the lowest alignment error (any round if none is). At most
-MAX_BASE_ITERATIONS + 1 rounds.
+and repeats while that gives a new pair. When re-selection stalls (the base pair re-selects
+itself, or the chain returns to a pair already tried), the next-closest matched pair not
+tried yet is probed (at most MAX_PROBES times): if its alignment error is lower the search
+goes on from there, otherwise it stops. Why: a true base pair can re-select itself with a
+poor alignment (on the ICT faces, base pair jawOpen/jawOpen stalls at e = 0.10 with two
+expressions swapped, whether the search starts there or arrives there; the probe walks on
+to e = 0.04 and 20/20). The kept round is, among those whose base pair is matched to itself
+by its own alignment (self-consistent), the one with the lowest alignment error (any round
+if none is). At most MAX_BASE_ITERATIONS + MAX_PROBES rounds.
 
 inner_product "extrinsic" (core.extrinsic_difference): where the shape's parts are, in the
 base shape's basis, compared by the Bures-Wasserstein distance; for bodies made of rigid
@@ -43,7 +43,7 @@ from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, shape_differences
 
 MAX_BASE_ITERATIONS = 6
-MIN_BASE_PAIRS = 2  # a base pair that re-selects itself at once is probed against another
+MAX_PROBES = 2  # when re-selection stalls, probes of the next-closest matched pair
 PARTIAL_RECENTERING_ROUNDS = 5
 MAX_DIMENSION = 10  # PM-SDP grows like d^4; the energy rule gives 3-8 in practice
 INNER_PRODUCTS = ("conformal", "area", "extrinsic", "auto")
@@ -214,15 +214,15 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
 
     rounds = []  # (base, chosen Alignment, {kind: Alignment})
     history = []
-    probing = False
-    for it in range(MAX_BASE_ITERATIONS + 1):
+    probing, probes = False, 0
+    for it in range(MAX_BASE_ITERATIONS + MAX_PROBES):
         history.append(base)
         da, db = diffs(0, base[0]), diffs(1, base[1])
         small, large = (db, da) if swap else (da, db)
         t0 = time.perf_counter()
         als = {}
         for kind in kinds:
-            report(progress, "alignment", it / (MAX_BASE_ITERATIONS + 1))
+            report(progress, "alignment", it / (MAX_BASE_ITERATIONS + MAX_PROBES))
             als[kind] = align_embeddings(small, large, kind, settings.beta, certify=False)
         timings["alignment"] += time.perf_counter() - t0
         chosen = min(als.values(), key=lambda al: al.error)
@@ -236,12 +236,12 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         if proposals[0] not in history:
             base = proposals[0]  # re-selection: the closest matched pair (METHOD.md step 6)
             continue
-        # re-selection stalls (the base pair re-selected itself, or the chain cycles): when
-        # fewer than MIN_BASE_PAIRS pairs were compared, probe the next-closest matched pair
+        # re-selection stalls (the base pair re-selected itself, or the chain cycles): probe
+        # the next-closest matched pair not tried yet (at most MAX_PROBES times)
         fresh = [p for p in proposals if p not in history]
-        if len(set(history)) >= MIN_BASE_PAIRS or not fresh:
+        if probes == MAX_PROBES or not fresh:
             break
-        probing, base = True, fresh[0]
+        probing, probes, base = True, probes + 1, fresh[0]
     report(progress, "alignment", 1.0)
     # keep, among the rounds whose base pair is matched to itself by its own alignment
     # (self-consistent), the one with the lowest alignment error (any round if none is)

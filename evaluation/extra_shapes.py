@@ -18,7 +18,8 @@ intrinsic method: A's n expressions never hold both sides of a pair (as datasets
 EXPRESSIONS), and with --mirror-policy avoid (default) the extras are drawn first from
 the expressions whose mirror is not in A (their mirror partners only when those run out,
 which can happen for n = 20 near m = 20; results.json counts them per run). With
---mirror-policy allow the extras are any unused expressions.
+--mirror-policy allow the extras are any unused expressions (measured: it hurts at double
+size, n = 20: 24% with allow vs 40% with avoid, same draws).
 """
 from __future__ import annotations
 
@@ -36,14 +37,14 @@ from .report import pyplot
 
 DESCRIPTION = "Figure 4.7: accuracy as one collection grows from n to 2n with unmatched extra shapes (ICT faces)"
 
-DEFAULT_DRAWS = {5: 5, 20: 2}
+DEFAULT_DRAWS = {5: 10, 20: 4}
 
 
 def add_arguments(p) -> None:
     add_common_arguments(p)
     p.add_argument("--sizes", type=int, nargs="+", default=[5, 20], help="n values (default 5 20)")
     p.add_argument("--draws", type=int, default=None,
-                   help="seeded random draws per n (default 5 for n=5, 2 for n=20, 3 otherwise)")
+                   help="seeded random draws per n (default 10 for n=5, 4 for n=20, 3 otherwise)")
     p.add_argument("--m-step", type=int, default=None,
                    help="step between extra-shape counts m (default max(1, n // 4): 0..5 for n=5, 0,5,..,20 for n=20)")
     p.add_argument("--mirror-policy", choices=("avoid", "allow"), default="avoid")

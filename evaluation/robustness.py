@@ -15,6 +15,7 @@ unit RMS norm; the thesis's e uses its own scaling, so compare e within this tab
 """
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -90,6 +91,9 @@ def run(args, out) -> int:
                 "inner_product": r.inner_product, "dimension": r.dimension,
                 "base_history": [list(h) for h in r.base_history], "seconds": time.perf_counter() - t1,
             })
+            if (k + 1) % 50 == 0:
+                print(f"robustness: {label}: {k + 1}/{len(pairs)} pairs ({time.perf_counter() - t0:.0f} s)",
+                      file=sys.stderr, flush=True)
         seconds = time.perf_counter() - t0
         record[name] = {"label": label, "n_pairs": len(pairs), "seconds": seconds,
                         "cache_stats": dict(cache.stats), "runs": runs}
