@@ -67,9 +67,18 @@ def energy_dimension(eigenvalues: np.ndarray, beta: float) -> int:
     return int(np.searchsorted(c, beta - 1e-12) + 1)
 
 
+MIN_DIMENSION = 3
+
+
 def common_dimension(eig_a: np.ndarray, eig_b: np.ndarray, beta: float, max_dim: int | None = None) -> int:
-    """Smallest d keeping beta of the energy for BOTH collections (capped at max_dim and at n-1)."""
-    d = max(energy_dimension(eig_a, beta), energy_dimension(eig_b, beta))
+    """Smallest d keeping beta of the energy for BOTH collections, at least MIN_DIMENSION
+    (capped at max_dim and at n-1).
+
+    The floor is ours: when one shape dominates a collection's variance the energy rule can
+    land on d = 1 or 2, where the Procrustes rotation leaves almost nothing to match on (in
+    1-D only a sign). Measured on a 10-expression ICT draw (evaluation/sbc14.py, n = 10,
+    draw 1): 95 % of the energy on one axis, 5/10 matched at d = 1, 10/10 at d = 3."""
+    d = max(energy_dimension(eig_a, beta), energy_dimension(eig_b, beta), MIN_DIMENSION)
     cap = min(len(eig_a), len(eig_b)) - 1
     if max_dim is not None:
         cap = min(cap, max_dim)

@@ -214,3 +214,25 @@ def test_auto_keeps_the_kind_that_transfers_on_ict_expressions():
     r = match_collections(A, B, settings, cache=cache, initial_base=(0, 0), certify=False)
     assert r.inner_product == "conformal", r.inner_product_reason
     assert accuracy(r.matches) == 20, r.matches
+
+
+def test_dimension_floor():
+    from core.embedding import MIN_DIMENSION, common_dimension
+
+    one_axis = np.array([100.0, 1.0, 0.5, 0.2, 0.1, 0.0])  # 95 % of the energy on one axis
+    assert common_dimension(one_axis, one_axis, 0.95) == MIN_DIMENSION == 3
+    assert common_dimension(one_axis[:3], one_axis[:3], 0.95) == 2  # capped at n - 1
+    spread = np.ones(9)
+    assert common_dimension(spread, spread, 0.95, max_dim=10) == 8
+
+
+def test_ict_draw_dominated_by_one_axis():
+    """A 10-expression ICT draw whose shape space has 95 % of its energy on one axis: at the
+    energy rule's d = 1 it matched 5/10; with the dimension floor, all 10."""
+    ict_dir = require_data("ict_facekit")  # noqa: F841 (skip when absent)
+    from evaluation.sbc14 import accuracy as share_right, draw_collections
+
+    A, B, truth, base, _ = draw_collections(10, 1)
+    r = match_collections(A, B, MethodSettings(seed=1), initial_base=base, certify=False)
+    assert r.dimension >= 3
+    assert share_right(r.matches, truth) == 1.0, r.matches
