@@ -53,6 +53,9 @@ class ProcrustesResult:
         return float(self.gap / max(abs(self.objective), 1e-12))
 
 
+CERTIFICATE_TIME_LIMIT_S = 120.0  # default budget of procrustes_match's SDP solves
+
+
 def orthogonal_procrustes(P: np.ndarray, Qm: np.ndarray) -> np.ndarray:
     """(d, d) orthogonal R minimising ||R P - Qm|| (O(d): no determinant fix)."""
     U, _, Vt = np.linalg.svd(Qm @ P.T)
@@ -174,6 +177,7 @@ def candidate_pairs(P: np.ndarray, Q: np.ndarray, m: int, keep: np.ndarray | Non
 
 def sdp_relaxation(P: np.ndarray, Q: np.ndarray, allowed: np.ndarray, solver: str = "SCS",
                    eps: float = 1e-5, max_iters: int = 20000, group_size: int = 8, cross: str = "marginals",
+                   time_limit_s: float | None = None,
                    verbose: bool = False):
     """Solve PM-SDP restricted to `allowed` (n1, n2) pairs.
 
@@ -257,6 +261,8 @@ def sdp_relaxation(P: np.ndarray, Q: np.ndarray, allowed: np.ndarray, solver: st
     kw = {"verbose": verbose}
     if solver == "SCS":
         kw.update(eps_abs=eps, eps_rel=eps, max_iters=max_iters)
+        if time_limit_s is not None:
+            kw["time_limit_secs"] = max(float(time_limit_s), 1.0)
     prob.solve(solver=solver, **kw)
     if prob.status not in ("optimal", "optimal_inaccurate") or r.value is None:
         raise RuntimeError(f"PM-SDP relaxation failed: {prob.status}")
@@ -269,7 +275,7 @@ def sdp_relaxation(P: np.ndarray, Q: np.ndarray, allowed: np.ndarray, solver: st
 
 def procrustes_match(P: np.ndarray, Q: np.ndarray, *, candidates: int = 4, certify: bool = True,
                      solver: str = "SCS", eps: float = 1e-5, group_size: int | None = None,
-                     max_iters: int = 4000) -> ProcrustesResult:
+                     max_iters: int = 4000, time_limit_s: float | None = CERTIFICATE_TIME_LIMIT_S) -> ProcrustesResult:
     """Match the columns of P (d, n1) into those of Q (d, n2), n1 <= n2 (see module docstring).
 
     candidates: signature neighbours kept per point in the relaxation (pruning);
@@ -284,6 +290,10 @@ def procrustes_match(P: np.ndarray, Q: np.ndarray, *, candidates: int = 4, certi
     only the multi-start rounding runs (lower_bound = NaN). When the solver stops before
     reaching its tolerance the bound is not trusted: lower_bound = NaN, the SDP's solution
     still seeds the rounding.
+    time_limit_s: wall-clock budget of the SDP solves (SCS's time limit; None: none). A
+    real 40-shape ICT embedding in 9-D took 812 s to certify; past the budget the bound is
+    reported as NaN and the answer is the rounding's (an add-on user should not wait 13 min
+    for a certificate).
     """
     P = np.asarray(P, float)
     Q = np.asarray(Q, float)
@@ -305,11 +315,12 @@ def procrustes_match(P: np.ndarray, Q: np.ndarray, *, candidates: int = 4, certi
         n_cand = int(allowed.sum())
         g = group_size if group_size is not None else (n1 if n1 <= 12 else 1 if n1 <= 24 else 8)
         lower, Xrel, r, Ys, rows = sdp_relaxation(P, Q, allowed, solver=solver, eps=eps,
-                                                  group_size=g, max_iters=max_iters)
-        if not np.isfinite(lower) and group_size is None:
+                                                  group_size=g, max_iters=max_iters, time_limit_s=time_limit_s)
+        left = None if time_limit_s is None else time_limit_s - (time.perf_counter() - t0)
+        if not np.isfinite(lower) and group_size is None and (left is None or left > 0.25 * time_limit_s):
             g = 8 if g == 1 else 1
             lower, Xrel, r, Ys, rows = sdp_relaxation(P, Q, allowed, solver=solver, eps=eps,
-                                                      group_size=g, max_iters=2 * max_iters)
+                                                      group_size=g, max_iters=2 * max_iters, time_limit_s=left)
         timings["sdp"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         starts = []
