@@ -23,7 +23,8 @@ Stages are the ones the core records: the SpectralCache's Laplacian and eigenbas
 the rest of match_collections' "shape_differences", its "alignment" (all base-pair rounds,
 both inner products) and "certificate" (PM-SDP), then correspond's inter-map (solve + ICP +
 ZoomOut), point-to-point map ("pointmap"), RHM when included, and the wall time of the
-whole pipeline in the subprocess. Peak memory is the subprocess's ru_maxrss; the table gives
+whole pipeline in the subprocess. Peak memory is the subprocess's peak RSS (VmHWM on Linux,
+see _maxrss_mib; ru_maxrss elsewhere); the table gives
 the total and the part above its baseline (the interpreter with numpy/scipy/cvxpy/core
 imported and the input vertex arrays loaded, measured before the method runs).
 
@@ -57,7 +58,8 @@ QUICK_MESH_SHAPES = 5
 QUICK_COLLECTION_VERTICES = 2000  # --quick: axis (a) on faces decimated to this size
 BLEND_WEIGHT = 0.7  # expression weight of the two-expression blends (collection sizes > 28)
 MIN_FIT_SECONDS = 0.02
-WORKER_TIMEOUT_S = 1800
+WORKER_TIMEOUT_S = 900
+CERTIFY_MAX_SHAPES = 20  # the PM-SDP certificate is run up to this collection size (axis a)
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 # stage columns: (column title, key in the worker's "stages")
@@ -365,7 +367,19 @@ def face_arrays(specs, target_vertices: int | None = None, seed: int = 0) -> dic
 
 
 def _maxrss_mib() -> float:
-    """Peak resident set size of this process so far, MiB (Linux: ru_maxrss is in KiB)."""
+    """Peak resident set size of this process so far, MiB.
+
+    Linux: VmHWM of /proc/self/status, the high-water mark of this program's own address
+    space (ru_maxrss is not used there: Linux carries the parent's RSS at fork over into the
+    child's ru_maxrss across exec, so a child would report at least its parent's size).
+    Elsewhere: ru_maxrss (KiB on Linux/BSD, bytes on macOS)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return r / (1024.0 * 1024.0) if sys.platform == "darwin" else r / 1024.0
 
@@ -400,15 +414,16 @@ def worker(config: dict) -> dict:
 
     settings = MethodSettings()
     cache = SpectralCache(settings.laplacian)
-    nested = _separate_nested_laplacians(cache)
+    acc = _instrument(cache)
     t0 = time.perf_counter()
     match = match_collections(A, B, settings, cache=cache, certify=bool(config.get("certify", True)))
     t_match = time.perf_counter() - t0
+    acc["restore"]()
     st = dict(cache.stats)
     tm = match.timings_s
     stages = {
-        "laplacians": st["laplacian_s"], "eigenbases": st["eigenbasis_s"] - nested[0],
-        "shape_differences_rest": tm["shape_differences"] - st["laplacian_s"] - st["eigenbasis_s"],
+        "laplacians": st["laplacian_s"], "eigenbases": st["eigenbasis_s"] - acc["op_in_basis"],
+        "shape_differences_rest": tm["shape_differences"] - acc["op_in_sd"] - acc["basis_in_sd"],
         "alignment": tm["alignment"], "certificate": tm.get("certificate", float("nan")),
         "match_wall": t_match,
     }
@@ -449,32 +464,66 @@ def worker(config: dict) -> dict:
     return res
 
 
-def _separate_nested_laplacians(cache) -> list[float]:
-    """SpectralCache.basis builds the operator inside its eigenbasis timer, so stats
-    count a base shape's Laplacian in both laplacian_s and eigenbasis_s. Wrap the cache's
-    operator/basis (this instance only) to measure that nested part; returns a one-element
-    list holding the seconds of operator() calls made from within basis()."""
-    inside = [0]
-    nested = [0.0]
+def _instrument(cache) -> dict:
+    """Seconds the cache spends building operators / eigenbases, split by where they are
+    asked for, so the stage columns neither double-count nor go negative: SpectralCache
+    builds an operator inside its eigenbasis timer (stats count it in both laplacian_s and
+    eigenbasis_s), and match_collections may build operators outside its shape_differences
+    timer (its "auto" rule looks at shape 0's operator first). Wraps this cache instance's
+    operator/basis and core.matching's shape-difference functions (restored by the returned
+    dict's "restore"). Keys: op_in_basis, op_in_sd (not in a basis), basis_in_sd (seconds of
+    eigenbasis builds inside shape differences, their operator included)."""
+    import core.matching as matching
+
+    acc = {"op_in_basis": 0.0, "op_in_sd": 0.0, "basis_in_sd": 0.0}
+    depth = {"basis": 0, "sd": 0}
     op, basis = cache.operator, cache.basis
 
     def operator(mesh):
-        t0 = time.perf_counter()
+        n0, t0 = cache.stats["laplacian_n"], time.perf_counter()
         try:
             return op(mesh)
         finally:
-            if inside[0]:
-                nested[0] += time.perf_counter() - t0
+            if cache.stats["laplacian_n"] > n0:  # built, not a cache hit
+                dt = time.perf_counter() - t0
+                if depth["basis"]:
+                    acc["op_in_basis"] += dt
+                elif depth["sd"]:
+                    acc["op_in_sd"] += dt
 
     def basis_(mesh, k):
-        inside[0] += 1
+        n0, t0 = cache.stats["eigenbasis_n"], time.perf_counter()
+        depth["basis"] += 1
         try:
             return basis(mesh, k)
         finally:
-            inside[0] -= 1
+            depth["basis"] -= 1
+            if depth["sd"] and cache.stats["eigenbasis_n"] > n0:
+                acc["basis_in_sd"] += time.perf_counter() - t0
 
+    patched = {}
+    for name in ("shape_differences", "extrinsic_differences"):
+        fn = getattr(matching, name, None)
+        if fn is None:
+            continue
+
+        def wrapped(*a, _fn=fn, **kw):
+            depth["sd"] += 1
+            try:
+                return _fn(*a, **kw)
+            finally:
+                depth["sd"] -= 1
+
+        patched[name] = fn
+        setattr(matching, name, wrapped)
     cache.operator, cache.basis = operator, basis_
-    return nested
+
+    def restore():
+        for name, fn in patched.items():
+            setattr(matching, name, fn)
+
+    acc["restore"] = restore
+    return acc
 
 
 def _p2p_error(mesh_A, pm, perm: np.ndarray) -> float:
@@ -546,6 +595,13 @@ def add_arguments(parser) -> None:
                         help="RHM only up to this many vertices on axis (b) (default 10000; --quick 2000)")
     parser.add_argument("--correspond-max-vertices", type=int, default=50000,
                         help="the correspondence stage only up to this many vertices on axis (b)")
+    parser.add_argument("--certify-max-shapes", type=int, default=CERTIFY_MAX_SHAPES,
+                        help=f"the PM-SDP certificate only up to this many shapes per side (default "
+                             f"{CERTIFY_MAX_SHAPES}; above it, multi-start rounding only)")
+    parser.add_argument("--timeout", type=float, default=WORKER_TIMEOUT_S,
+                        help=f"seconds per configuration before it is recorded as timed out (default {WORKER_TIMEOUT_S})")
+    parser.add_argument("--reuse", action="store_true",
+                        help="reuse the per-configuration results already in <out>/scaling/runs/ (same options)")
 
 
 def _fmt_load(load) -> str:
@@ -568,7 +624,8 @@ def _memory_rows(results: list[dict], size_key: str) -> list[list]:
     for r in results:
         rows.append([r[size_key], r["rss_imports_mib"], r["rss_inputs_mib"], r["peak_match_mib"], r["peak_mib"],
                      r["above_baseline_mib"], r.get("peak_with_rhm_mib", float("nan")),
-                     r["rhm_above_baseline_mib"], r["accuracy"], r.get("p2p_error", float("nan")),
+                     r["rhm_above_baseline_mib"], r["accuracy"], r["dimension"], r["base_rounds"],
+                     r["cache_stats_match"]["eigenbasis_n"], r.get("p2p_error", float("nan")),
                      r.get("p2p_error_rhm", float("nan")), r["process_s"], _fmt_load(r["load_avg"])])
     return rows
 
@@ -591,14 +648,18 @@ def _plot(out, axes: list[tuple[str, str, list[dict]]]) -> list[Path]:
     fig, axs = plt.subplots(1, len(axes), figsize=(6.5 * len(axes), 5), squeeze=False)
     for ax, (label, size_key, results) in zip(axs[0], axes):
         sizes = np.array([r[size_key] for r in results], float)
-        for title, key in STAGES:
+        colors = plt.get_cmap("tab20").colors
+        for i, (title, key) in enumerate(STAGES):
             t = np.array([r["stages"].get(key, np.nan) for r in results], float)
             ok = np.isfinite(t) & (t > 0)
             if ok.sum() == 0:
                 continue
             slope, _ = growth_exponent(sizes, t)
             lbl = f"{title} (~{label[0]}^{slope:.2f})" if np.isfinite(slope) else title
-            ax.loglog(sizes[ok], t[ok], "o-" if key != "wall" else "k-s", label=lbl, lw=2.5 if key == "wall" else 1.2)
+            if key == "wall":
+                ax.loglog(sizes[ok], t[ok], "k-s", label=lbl, lw=2.5)
+            else:
+                ax.loglog(sizes[ok], t[ok], "o-", color=colors[2 * i], label=lbl, lw=1.2)
         ax.set_xlabel(label)
         ax.set_ylabel("seconds (upper bounds: shared machine)")
         ax.grid(True, which="both", alpha=0.3)
@@ -620,7 +681,7 @@ def _plot(out, axes: list[tuple[str, str, list[dict]]]) -> list[Path]:
             if ok.any():
                 ax.loglog(sizes[ok], m[ok], "o-", label=lbl)
         ax.set_xlabel(label)
-        ax.set_ylabel("MiB (ru_maxrss of a fresh subprocess)")
+        ax.set_ylabel("MiB (peak RSS of a fresh subprocess)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("shapecoll: peak memory")
@@ -651,33 +712,57 @@ def run(args, out) -> int:
           f"(the machine is shared: times are upper bounds)", flush=True)
     t_all = time.perf_counter()
     col_res, mesh_res = [], []
+    runs = out.dir / "runs"
+    runs.mkdir(exist_ok=True)
+    failed: list[str] = []
+
+    def one(label, build, **kw):
+        path = runs / f"{label}.json"
+        if args.reuse and path.is_file():
+            r = json.loads(path.read_text())
+            if r.get("config") == kw:
+                print(f"  {label}: reused {path}", file=sys.stderr, flush=True)
+                return r
+        t0 = time.perf_counter()
+        arrays = build()
+        t_inputs = time.perf_counter() - t0
+        try:
+            r = run_configuration(arrays, Path(tmp) / label, timeout=args.timeout, **kw)
+        except (RuntimeError, subprocess.TimeoutExpired) as exc:
+            failed.append(f"{label}: {str(exc).splitlines()[0][:200]}")
+            print(f"  {label}: FAILED {failed[-1]}", file=sys.stderr, flush=True)
+            return None
+        r.update(config=kw, inputs_s=t_inputs)
+        path.write_text(json.dumps(r, default=float))
+        print(f"  {label}: {r['n_shapes']} shapes x {r['n_vertices']} v: wall {r['stages']['wall']:.1f} s"
+              + (f" + RHM {r['stages']['rhm']:.1f} s" if "rhm" in r["stages"] else "")
+              + f", peak {r['peak_mib']:.0f} MiB, accuracy {r['accuracy']:.3f}, load {_fmt_load(r['load_avg'])}",
+              file=sys.stderr, flush=True)
+        return r
+
     with tempfile.TemporaryDirectory(prefix="shapecoll_scaling_") as tmp:
         for n in csizes:
-            t0 = time.perf_counter()
-            arrays = face_arrays(expression_specs(n), target_vertices=col_vertices)
-            r = run_configuration(arrays, Path(tmp) / f"n{n}")
-            r["inputs_s"] = time.perf_counter() - t0 - r["process_s"]
-            col_res.append(r)
-            print(f"  (a) {n} shapes x {r['n_vertices']} v: wall {r['stages']['wall']:.1f} s, peak "
-                  f"{r['peak_mib']:.0f} MiB, accuracy {r['accuracy']:.3f}, load {_fmt_load(r['load_avg'])}",
-                  file=sys.stderr, flush=True)
+            r = one(f"a_n{n}", lambda: face_arrays(expression_specs(n), target_vertices=col_vertices),
+                    correspond=True, rhm=False, certify=n <= args.certify_max_shapes)
+            if r is not None:
+                col_res.append(r)
         specs = expression_specs(n_mesh)
         for nv in msizes:
-            t0 = time.perf_counter()
-            arrays = face_arrays(specs, target_vertices=nv)
-            t_resample = time.perf_counter() - t0
-            r = run_configuration(arrays, Path(tmp) / f"v{nv}", correspond=nv <= corr_max, rhm=nv <= rhm_max)
-            r.update(target_vertices=nv, inputs_s=t_resample)
-            mesh_res.append(r)
-            print(f"  (b) {n_mesh} shapes x {r['n_vertices']} v: wall {r['stages']['wall']:.1f} s"
-                  + (f" + RHM {r['stages']['rhm']:.1f} s" if "rhm" in r["stages"] else "")
-                  + f", peak {r['peak_mib']:.0f} MiB, load {_fmt_load(r['load_avg'])}", file=sys.stderr, flush=True)
+            r = one(f"b_v{nv}", lambda: face_arrays(specs, target_vertices=nv),
+                    correspond=nv <= corr_max, rhm=nv <= rhm_max, certify=True)
+            if r is not None:
+                r["target_vertices"] = nv
+                mesh_res.append(r)
     total = time.perf_counter() - t_all
+    if not col_res or not mesh_res:
+        print("scaling: no configuration of an axis finished: " + "; ".join(failed), file=sys.stderr)
+        return 1
     heads = ["n shapes/side", "vertices"] + [t for t, _ in STAGES]
     stage_note = ("Seconds per stage, each configuration in a fresh subprocess with one BLAS/OpenMP thread; the "
                   "machine is shared with other jobs (load average per row below), so times are upper bounds. "
-                  "Laplacians / eigenbases: SpectralCache time (a base shape's Laplacian counted once, under "
-                  "Laplacians); shape diff. rest: the rest of match_collections' shape_differences; alignment: "
+                  "Laplacians / eigenbases: SpectralCache build time during the match (a base shape's Laplacian "
+                  "counted once, under Laplacians); shape diff. rest: match_collections' shape_differences time "
+                  "less the builds inside it; alignment: "
                   "all base-pair rounds, both inner products (multi-start Procrustes); certificate: the PM-SDP "
                   "on the final round; inter-map: solve + ICP + ZoomOut; point-to-point: the deblurred map; "
                   "corr. other: the rest of correspond (re-basing, distortion summary); wall: match + correspond, "
@@ -687,16 +772,21 @@ def run(args, out) -> int:
               _stage_rows(col_res, "n_shapes"),
               stage_note + f" Shapes: datasets.EXPRESSIONS at weight 1 for the first {len(datasets.EXPRESSIONS)}, "
               f"then seeded pairs of them blended at {BLEND_WEIGHT} each. RHM is not run on this axis "
-              "(it refines the base pair only; its cost does not depend on the collection size).")
+              "(it refines the base pair only; its cost does not depend on the collection size). "
+              f"Certificate (PM-SDP) run up to {args.certify_max_shapes} shapes per side; above, match_collections("
+              "certify=False): multi-start rounding only (nan)."
+              + (" Failed or timed out: " + "; ".join(failed) + "." if failed else ""))
     mem_heads = ["size", "imports MiB", "baseline MiB", "peak match MiB", "peak MiB", "above baseline MiB",
-                 "peak w/ RHM MiB", "w/ RHM above baseline", "match acc.", "p2p err", "p2p err RHM",
-                 "process s", "load 1/5/15 min"]
-    mem_note = ("Peak = ru_maxrss of the subprocess: after the match, and after the correspondence (w/o RHM), "
+                 "peak w/ RHM MiB", "w/ RHM above baseline", "match acc.", "d", "base rounds", "eigenbases",
+                 "p2p err", "p2p err RHM", "process s", "load 1/5/15 min"]
+    mem_note = ("Peak = peak RSS (VmHWM) of the subprocess: after the match, and after the correspondence (w/o RHM), "
                 "then with RHM where run. Baseline = the interpreter with numpy/scipy/cvxpy/robust_laplacian/core "
-                "imported and the input vertex arrays loaded (imports MiB: before the inputs). match acc.: share of "
+                "imported and the input vertex arrays loaded (imports MiB: before the inputs; both are high-water marks, so "
+                "inputs smaller than the import-time peak do not show). match acc.: share of "
                 "correct matches; p2p err: mean Euclidean distance / sqrt(area) between each B vertex's image and its "
-                "true vertex (sanity only; NaN when the base pair is not a true pair). process s: the whole "
-                "subprocess, imports included.")
+                "true vertex (sanity only; NaN when the base pair is not a true pair); d: embedding dimension; "
+                "base rounds: base-pair rounds of the matching; eigenbases: eigenbases the matching computed "
+                "(one per base shape tried). process s: the whole subprocess, imports included.")
     out.table("(a) peak memory vs collection size", ["n shapes/side"] + mem_heads[1:],
               _memory_rows(col_res, "n_shapes"), mem_note)
     capped = [r["n_vertices"] for r in mesh_res if "intermap" not in r["stages"]]
@@ -727,7 +817,7 @@ def run(args, out) -> int:
     out.record("growth", {"collection_size": ga, "mesh_size": gb})
     out.record("settings", {"thread_env": {k: "1" for k in THREAD_VARS}, "rhm_max_vertices": rhm_max,
                             "correspond_max_vertices": corr_max, "mesh_shapes": n_mesh, "blend_weight": BLEND_WEIGHT,
-                            "sweep_s": total})
+                            "certify_max_shapes": args.certify_max_shapes, "sweep_s": total, "failed": failed})
     print("figures: " + ", ".join(str(p) for p in paths))
     return 0
 
