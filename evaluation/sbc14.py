@@ -167,14 +167,16 @@ def plot(per_size: dict, path) -> None:
     from .report import pyplot
 
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(7, 5.2))
     ns = sorted(per_size)
-    for label, key, marker in [("ours", "ours", "o")] + [(v[0], v[0], "s^v"[i % 3]) for i, v in enumerate(VARIANTS)]:
+    series = [("ours", "ours", "o")] + [(v[0], v[0], "s^v"[i % 3]) for i, v in enumerate(VARIANTS)]
+    for k, (label, key, marker) in enumerate(series):
         acc = [100 * np.array([r[key]["accuracy"] for r in per_size[n]]) for n in ns]
-        mean = [a.mean() for a in acc]
-        lo = [a.mean() - a.min() for a in acc]
-        hi = [a.max() - a.mean() for a in acc]
-        ax.errorbar(ns, mean, yerr=[lo, hi], marker=marker, capsize=3, label=label)
+        mean = np.array([a.mean() for a in acc])
+        lo = mean - [a.min() for a in acc]
+        hi = [a.max() for a in acc] - mean
+        x = np.array(ns, float) + 0.35 * (k - (len(series) - 1) / 2)  # side by side
+        ax.errorbar(x, mean, yerr=[lo, hi], marker=marker, capsize=3, label=label)
     tn = sorted(THESIS_SBC14)
     ax.plot(tn, [THESIS_SBC14[n] for n in tn], "k--x", label="thesis: SBC14")
     ax.plot(list(THESIS_OURS), list(THESIS_OURS.values()), "k*", markersize=10, label="thesis: its method")
@@ -182,7 +184,7 @@ def plot(per_size: dict, path) -> None:
     ax.set_ylabel("matching accuracy (%)")
     ax.set_ylim(-2, 102)
     ax.set_title("ICT faces: ours vs SBC14 (mean, min-max over draws)")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
