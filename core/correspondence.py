@@ -7,8 +7,9 @@ correspond(A, B, match) turns a MatchResult into
    (see intermap.multisize_functional_map), refined by spectral ICP at that size until the
    largest change of C is below 1e-10 (capped), then upsampled by ZoomOut to k1;
 2. the vertex-to-point map from B's base shape to A's base shape (core.pointmap):
-   "nearest" (spectral nearest neighbours of Phi_B C among the rows of Phi_A) or
-   "deblurred" (Ezuz & Ben-Chen 2017 deblurring + the denoising rounds of core.pointmap),
+   "nearest" (spectral nearest neighbours of Phi_B among the rows of Phi_A C^T,
+   core.intermap.pointwise_map) or "deblurred" (Ezuz & Ben-Chen 2017 deblurring, after
+   DENOISE_ROUNDS denoising rounds of core.pointmap, default none),
    optionally refined by Reversible Harmonic Maps (settings.refine == "rhm", core.rhm);
 3. maps between any shape j of B and any shape i of A by composition with the
    intra-maps (map_between).
@@ -35,7 +36,8 @@ from .settings import MethodSettings
 ICP_TOL = 1e-10
 ICP_MAX_ITER = 50
 ZOOMOUT_STEP = 5
-DENOISE_ROUNDS = 10
+DENOISE_ROUNDS = 0  # with core.intermap.pointwise_map's query the denoising rounds hurt (cat/lion 0.0229 with 0,
+# 0.0250 with 10; ICT 0.0096 / 0.0107): the default map deblurs ZoomOut's C directly (core.pointmap.denoised_map)
 SAMPLES = 6000  # target vertices used by ICP and the denoising rounds (3000 lost 0.006 on the ICT faces)
 
 

@@ -3,8 +3,13 @@
 Convention: C (k, k) maps functions on A's base shape to functions on B's base shape in
 their reduced bases: a function f = Phi_A a on A becomes Phi_B (C a) on B. A pointwise map
 T from B's vertices to A's surface, as a row-stochastic matrix P (n_B, n_A), pulls f back as
-P Phi_A a, so P Phi_A ~ Phi_B C: the rows of Phi_B C are B's vertices "seen from A"
-(the adjoint embedding used by core.pointmap).
+P Phi_A a, so C ~ Phi_B^T S_B P Phi_A. A pointwise map is read from C by
+`pointwise_map`: A's vertices embedded at the rows of Phi_A C^T (row a: the B-coefficients
+C sends a's delta function to), B's at the rows of Phi_B, each B vertex to the nearest A
+vertex (ZoomOut's reference code; pyFM's FM_to_p2p default). The other ("adjoint") reading,
+rows of Phi_B C against rows of Phi_A, is the same for an orthogonal C but worse for the
+non-orthogonal C of ZoomOut and of the denoising rounds (measured on cat/lion and the ICT
+faces, see `pointwise_map`).
 
 Shape analogies: for matched pairs (M_i, N_i) with shape-difference operators V_i^A, R_i^A
 on A's base and V_i^B, R_i^B on B's base, a good C commutes with them:
@@ -158,24 +163,74 @@ def nearest_rows(X: np.ndarray, Y: np.ndarray, chunk: int = 512) -> tuple[np.nda
     return idx, d2
 
 
+def spectral_embeddings(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(emb_A (n_A, k_B), emb_B (n_B, k_B)) = (phi_A[:, :k_A] C^T, phi_B[:, :k_B]) for C
+    (k_B, k_A) mapping A's coefficients to B's: the common space in which a B vertex and
+    its image on A are close (row a of emb_A is what C makes of the delta function at a,
+    row b of emb_B is the delta function at b). Used by `pointwise_map` and by the
+    deblurring of core.pointmap (emb_A at A's vertices spans its embedded surface)."""
+    C = np.asarray(C, float)
+    kB, kA = C.shape
+    phi_A = np.asarray(phi_A, float)
+    phi_B = np.asarray(phi_B, float)
+    if phi_A.shape[1] < kA or phi_B.shape[1] < kB:
+        raise ShapeCollError(f"the map is {kB} x {kA} but the bases have {phi_B.shape[1]} (B) and "
+                             f"{phi_A.shape[1]} (A) functions")
+    return phi_A[:, :kA] @ C.T, phi_B[:, :kB]
+
+
+def pointwise_map(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray,
+                  candidates_A: np.ndarray | None = None) -> np.ndarray:
+    """(n_B,) int64: for every vertex of B the vertex of A it maps to, read from C (k_B, k_A)
+    (functions on A -> functions on B): the nearest row of phi_A[cand, :k_A] C^T to each row
+    of phi_B[:, :k_B] (spectral_embeddings). phi_A (n_A, >= k_A), phi_B (n_B, >= k_B): bases
+    at the vertices; candidates_A: indices of A's vertices allowed as images (default all).
+
+    Why this direction: it equals the nearest row of phi_A to each row of phi_B C (the
+    "adjoint" query this module used before) only when C is orthogonal. For the projected,
+    non-orthogonal C of ZoomOut and of the denoising rounds it is much better. Full pipeline,
+    base pair chosen by the matching, mean Euclidean error / sqrt(area) (score_p2p.py),
+    adjoint -> this query: cat/lion (base pair 7) nearest neighbours 0.050 -> 0.023, default
+    deblurred map 0.034 -> 0.023 (0.025 with the 10 denoising rounds, which no longer help);
+    ICT faces (base pair 15) 0.0156 -> 0.0094 and 0.0143 -> 0.0096. Over the ten cat/lion base
+    pairs (with the polar start of spectral_icp) the nearest-neighbour error averages 0.025
+    instead of 0.049; one pair (6) gets worse (0.038 -> 0.051). On a synthetic pair with a
+    local bulge (area grown in one region) the adjoint query cleans a noisy map better (0.003
+    vs 0.014 from 0.069), on a stretched pair worse (0.029 vs 0.017): the transposed rows
+    carry the local area ratio, the adjoint ones need the pulled-back basis to stay in B's
+    span."""
+    emb_A, emb_B = spectral_embeddings(C, phi_A, phi_B)
+    if candidates_A is None:
+        return nearest_rows(emb_A, emb_B)[0]
+    cand = np.asarray(candidates_A, np.int64)
+    return cand[nearest_rows(emb_A[cand], emb_B)[0]]
+
+
 def spectral_icp(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: np.ndarray | None = None,
                  tol: float = 1e-10, max_iter: int = 50, candidates_A: np.ndarray | None = None):
     """Spectral ICP [Ovsjanikov et al. 2012] from C (k, k).
 
     phi_A (n_A, k), phi_B (n_B, k): bases at the vertices; mass_B (n_B,) area weights of B
     (uniform when None); candidates_A: indices of A's vertices allowed as images (default all).
-    Alternates T(b) = nearest row of phi_A to row b of phi_B C, and C = U V^T from the SVD
-    of phi_B^T S_B phi_A[T] (the orthogonal C best explaining T), until the largest change of
+    Starts from the orthogonal matrix nearest C (its polar factor U V^T), then alternates
+    T = pointwise_map(C) (B's vertices -> A's) and C = U V^T from the SVD of
+    phi_B^T S_B phi_A[T] (the orthogonal C best explaining T), until the largest change of
     an entry of C is below tol or max_iter steps. Returns (C, T, iterations, last change).
+
+    Why the polar start: for an orthogonal C both ways of reading a map from C agree
+    (pointwise_map), but the solved C is not orthogonal, and on cat/lion with base pairs
+    4 and 5 reading the first map from it by the transposed query led ICP astray (nearest-
+    neighbour error after ZoomOut 0.125 and 0.064, against 0.025 and 0.022 from the
+    polar start; the other eight base pairs are unchanged).
     """
-    cand = np.arange(len(phi_A)) if candidates_A is None else np.asarray(candidates_A)
+    U, _, Vt = np.linalg.svd(np.asarray(C, float))
+    C = U @ Vt
     w = np.ones(len(phi_B)) / len(phi_B) if mass_B is None else np.asarray(mass_B, float)
     change = np.inf
     it = 0
     T = None
     for it in range(1, max_iter + 1):
-        j, _ = nearest_rows(phi_A[cand], phi_B @ C)
-        T = cand[j]
+        T = pointwise_map(C, phi_A, phi_B, candidates_A)
         M = phi_B.T @ (w[:, None] * phi_A[T])
         U, _, Vt = np.linalg.svd(M)
         C_new = U @ Vt
@@ -209,14 +264,13 @@ def zoomout(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: np.ndar
             step: int = 5, candidates_A: np.ndarray | None = None):
     """Spectral upsampling [Melzi et al. 2019, ZoomOut] of C (k, k) to (k_end, k_end).
 
-    At each size: T = nearest rows of phi_A[:, :k] to phi_B[:, :k] C, then
-    C <- phi_B[:, :k+step]^T S_B phi_A[T, :k+step]. Returns (C, T) with T (n_B,) the last
-    nearest-neighbour map (at size k_end)."""
-    cand = np.arange(len(phi_A)) if candidates_A is None else np.asarray(candidates_A)
+    phi_A (n_A, >= k_end), phi_B (n_B, >= k_end) bases at the vertices, mass_B (n_B,) B's
+    vertex areas (summing to 1). At each size k: T = pointwise_map(C) (n_B,) B -> A, then
+    C <- phi_B[:, :k+step]^T S_B phi_A[T, :k+step] (the functional map T induces, A -> B).
+    Returns (C, T) with T (n_B,) the last pointwise map (read from C at size k_end)."""
     k = C.shape[0]
     while True:
-        j, _ = nearest_rows(phi_A[cand, :k], phi_B[:, :k] @ C)
-        T = cand[j]
+        T = pointwise_map(C, phi_A[:, :k], phi_B[:, :k], candidates_A)
         if k >= k_end:
             return C, T
         k = min(k + step, k_end)

@@ -1,17 +1,20 @@
 """Vertex-to-point maps from a functional map (METHOD.md step 8).
 
-Convention (see core.intermap): C (k, k) maps A's functions to B's, and a vertex-to-point
-map from B to A, as a row-stochastic P (n_B, n_A), should satisfy P Phi_A ~ Phi_B C. So
-B's vertex b is embedded at row b of Phi_B C, A's vertices at the rows of Phi_A, and:
+Convention (see core.intermap): C (k_B, k_A) maps A's functions to B's, and a
+vertex-to-point map goes from B's vertices to A's surface. Both are read in the space of
+core.intermap.spectral_embeddings: A's vertices at the rows of Phi_A C^T, B's vertices at
+the rows of Phi_B (the direction of ZoomOut's reference code and pyFM; the adjoint one,
+Phi_B C against Phi_A, was measured worse, see core.intermap.pointwise_map), and:
 
-- `nearest_neighbour_map`: the baseline, b -> the nearest row of Phi_A (a vertex of A);
+- `nearest_neighbour_map`: the baseline, b -> the A vertex whose embedded row is nearest;
 - `precise_map` (deblurring, Ezuz & Ben-Chen 2017): b -> the nearest point of A's surface
-  embedded by Phi_A, i.e. the minimiser of ||P Phi_A - Phi_B C||^2 over vertex-to-point
-  maps, which separates per target vertex into a point-to-triangle projection in k
-  dimensions. Pruning: with Delta the distance from the query to its nearest vertex (an
-  upper bound of its distance to the surface), a triangle whose closest corner is at d and
-  whose longest edge is l cannot contain a point closer than d - l; only triangles with
-  d - l < Delta are projected on. Exact (same result as trying every triangle).
+  embedded by Phi_A C^T (each triangle embedded by its corners), i.e. the vertex-to-point
+  map P minimising ||P Phi_A C^T - Phi_B||^2, which separates per target vertex into a
+  point-to-triangle projection in k dimensions. Pruning: with Delta the distance from the
+  query to its nearest vertex (an upper bound of its distance to the surface), a triangle
+  whose closest corner is at d and whose longest edge is l cannot contain a point closer
+  than d - l; only triangles with d - l < Delta are projected on. Exact (same result as
+  trying every triangle).
 - `denoised_map` (the denoising half, as implemented here): alternate the pointwise map
   with the functional map it induces, low-passed by Laplacian commutativity,
   C <- argmin ||Phi_B C - P Phi_A||^2_{S_B} + mu ||C Delta_A - Delta_B C||^2
@@ -28,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import ShapeCollError
-from .intermap import nearest_rows
+from .intermap import pointwise_map, spectral_embeddings
 from .mesh import Mesh
 
 
@@ -185,16 +188,10 @@ def nearest_corner(mesh_A: Mesh, triangles: np.ndarray, barycentric: np.ndarray)
 
 def nearest_neighbour_map(basis_A_on_verts: np.ndarray, basis_B_on_verts: np.ndarray, C: np.ndarray,
                           candidates_A: np.ndarray | None = None) -> np.ndarray:
-    """(n_B,) vertex of A for every vertex of B: nearest row of Phi_A (n_A, k) to each row
-    of Phi_B C ((n_B, k) @ (k, k)). candidates_A restricts the images (e.g. to vertices
-    used by a triangle)."""
-    C = np.asarray(C, float)
-    phi_A = np.asarray(basis_A_on_verts, float)[:, :C.shape[1]]
-    emb_B = np.asarray(basis_B_on_verts, float)[:, :C.shape[0]] @ C
-    if candidates_A is None:
-        return nearest_rows(phi_A, emb_B)[0]
-    cand = np.asarray(candidates_A)
-    return cand[nearest_rows(phi_A[cand], emb_B)[0]]
+    """(n_B,) vertex of A for every vertex of B from C (k_B, k_A): core.intermap.pointwise_map
+    (nearest row of Phi_A C^T to each row of Phi_B). candidates_A restricts the images (e.g.
+    to vertices used by a triangle)."""
+    return pointwise_map(C, basis_A_on_verts, basis_B_on_verts, candidates_A)
 
 
 def precise_map(meshA: Mesh, embA: np.ndarray, embB: np.ndarray, chunk: int = 512,
@@ -286,9 +283,10 @@ def nearest_pointmap(meshA: Mesh, phi_A: np.ndarray, phi_B: np.ndarray, C: np.nd
 
 def deblurred_pointmap(meshA: Mesh, phi_A: np.ndarray, phi_B: np.ndarray, C: np.ndarray,
                        source_index: int = 0, target_index: int = 0) -> PointMap:
-    """Deblurred map: rows of phi_B C projected on meshA embedded by phi_A (precise_map)."""
-    k = C.shape[1]
-    tri, bc = precise_map(meshA, phi_A[:, :k], phi_B[:, :C.shape[0]] @ C)
+    """Deblurred map from C (k_B, k_A): the rows of phi_B[:, :k_B] projected on meshA
+    embedded by phi_A[:, :k_A] C^T (precise_map on core.intermap.spectral_embeddings)."""
+    emb_A, emb_B = spectral_embeddings(C, phi_A, phi_B)
+    tri, bc = precise_map(meshA, emb_A, emb_B)
     return PointMap(tri, bc, nearest_corner(meshA, tri, bc), source_index, target_index)
 
 
@@ -322,9 +320,13 @@ def denoised_map(meshA: Mesh, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: np.n
     vertices the rounds fit C on (default all; the final map covers every vertex).
     Returns (PointMap, final C).
 
-    On cat/lion (base pair 7, oracle matches) the mean Euclidean error goes from 0.050 (deblurred
-    C from ZoomOut) to 0.0345 after 5 rounds; rounds with deblurred maps instead of nearest
-    neighbours give the same numbers at 5-10 times the cost."""
+    With the former adjoint query (nearest row of Phi_A to Phi_B C) the rounds took cat/lion
+    (base pair 7) from 0.050 to 0.0345 mean Euclidean error. With the query of
+    core.intermap.pointwise_map they no longer help: rounds=0 (deblurring ZoomOut's C) gives
+    0.0229 on cat/lion and 0.0096 on the ICT faces, 10 rounds 0.0250 and 0.0107 (mu 1/3/10
+    times lambda_max^-2 alike); 0 rounds was at least as good on each of the ten cat/lion
+    base pairs. Rounds with deblurred maps instead of nearest neighbours give the same
+    numbers as nearest-neighbour rounds at 5-10 times the cost."""
     k = C.shape[1]
     phi_A = phi_A[:, :k]
     phi_B = phi_B[:, :C.shape[0]]

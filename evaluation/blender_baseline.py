@@ -14,10 +14,10 @@ triangle. A closest-point query on A (core.pointmap.precise_map in 3-D) turns th
 back into a triangle + barycentric coordinates: exact, because the point lies on A.
 DT + ZoomOut (evaluation.spatial_baseline.zoomout_from_map): the functional map the
 Data Transfer map induces at 20 functions, upsampled by ZoomOut to 50 in steps of 5 on
-core.laplacian's bases, twice: with core.intermap.zoomout (adjoint query: nearest row of
-Phi_A to each row of Phi_B C) and with the transposed query of ZoomOut's reference code
-and pyFM (nearest row of Phi_A C^T to each row of Phi_B), which is what reaches the
-issue's measured 0.023 on cat/lion.
+core.laplacian's bases with core.intermap.zoomout (which reads the map as ZoomOut's
+reference code and pyFM do: nearest row of Phi_A C^T to each row of Phi_B; the other
+reading, nearest row of Phi_A to each row of Phi_B C, reached only 0.044 on cat/lion
+against the issue's measured 0.023).
 
 Turning: B (and for ours every shape of B's collection) is rotated by 0 / 30 / 90 degrees
 about the vertical axis (+Y, both data sets are Y-up) through its area centroid.
@@ -201,13 +201,10 @@ def run_case(case: Case, args, out, workdir: str, angles) -> dict:
         pm_dt = data_transfer_map(a_norm, b_turn, normalize=False, source_index=case.pair[0],
                                   target_index=case.pair[1])
         entries.append(("Data Transfer (nearest face interpolated)", pm_dt, time.perf_counter() - t0, {}))
-        for query, label in (("adjoint", "core.intermap's, adjoint query"),
-                             ("transpose", "transposed query, as pyFM")):
-            t0 = time.perf_counter()
-            zo = zoomout_from_map(a_norm, b_turn, pm_dt, cache=cache, query=query, source_index=case.pair[0],
-                                  target_index=case.pair[1])
-            entries.append((f"DT + ZoomOut {zo.k_start}->{zo.k_end} ({label})", zo.pointmap,
-                            time.perf_counter() - t0, {}))
+        t0 = time.perf_counter()
+        zo = zoomout_from_map(a_norm, b_turn, pm_dt, cache=cache, source_index=case.pair[0],
+                              target_index=case.pair[1])
+        entries.append((f"DT + ZoomOut {zo.k_start}->{zo.k_end}", zo.pointmap, time.perf_counter() - t0, {}))
         if not args.skip_ours:
             pm, info = ours_map(case, turned_collection(case.B, ang, c_B))
             if ours_ref is None:

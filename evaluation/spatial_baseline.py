@@ -8,13 +8,9 @@ ZoomOut started from a spatial map (issue #7, "what a Blender user does today").
 - closest_point_map(A, B): every vertex of B sent to the closest point of A's surface (3-D,
   exact): the map Blender's Data Transfer "Nearest Face Interpolated" computes, in numpy
   (used to cross-check the Blender read-back and where bpy is absent).
-- zoomout_from_map(...): ZoomOut [Melzi et al. 2019] started from the functional map a
-  point map induces at a small basis size, with either query direction:
-  "adjoint" (core.intermap.zoomout: nearest row of Phi_A to each row of Phi_B C) or
-  "transpose" (zoomout_transpose: nearest row of Phi_A C^T to each row of Phi_B, the
-  direction of ZoomOut's reference code and of pyFM's default FM_to_p2p). Both are exact
-  for an orthogonal C; they differ for the C of a noisy map, and on cat/lion the
-  transpose direction is the one that reaches the issue's measured 0.023.
+- zoomout_from_map(...): ZoomOut [Melzi et al. 2019] (core.intermap.zoomout, which reads
+  the map as ZoomOut's reference code and pyFM do: nearest row of Phi_A C^T to each row of
+  Phi_B) started from the functional map a point map induces at a small basis size.
 All maps go from B's vertices to points on A (PointMap: triangle of A + barycentric).
 """
 from __future__ import annotations
@@ -87,42 +83,20 @@ class ZoomOutResult:
     C: np.ndarray  # (k_end, k_end): A functions -> B functions
     k_start: int
     k_end: int
-    query: str
-
-
-def zoomout_transpose(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: np.ndarray, k_end: int,
-                      step: int = 5, candidates_A: np.ndarray | None = None):
-    """ZoomOut as core.intermap.zoomout, but reading the map the other way round: T(b) =
-    the vertex a of A whose row of phi_A[:, :k] C^T is nearest to row b of phi_B[:, :k]
-    (C transports A's deltas to B; exact for orthogonal C). Same C update
-    (C <- phi_B^T S_B phi_A[T]). Returns (C, T) with T (n_B,) the last map."""
-    cand = np.arange(len(phi_A)) if candidates_A is None else np.asarray(candidates_A)
-    k = C.shape[0]
-    while True:
-        j, _ = intermap.nearest_rows(phi_A[cand, :k] @ C.T, phi_B[:, :k])
-        T = cand[j]
-        if k >= k_end:
-            return C, T
-        k = min(k + step, k_end)
-        C = phi_B[:, :k].T @ (mass_B[:, None] * phi_A[T, :k])
 
 
 def zoomout_from_map(mesh_A: Mesh, mesh_B: Mesh, pm: PointMap, *, cache: SpectralCache | None = None,
                      k_start: int = ZOOMOUT_START, k_end: int = ZOOMOUT_END, step: int = ZOOMOUT_STEP,
-                     query: str = "adjoint", source_index: int = 0, target_index: int = 0) -> ZoomOutResult:
+                     source_index: int = 0, target_index: int = 0) -> ZoomOutResult:
     """ZoomOut (core.intermap.zoomout) from the functional map C0 = Phi_B^T S_B P Phi_A
     (k_start x k_start) that the point map pm (B -> A) induces, up to k_end functions; the
     result is ZoomOut's last nearest-neighbour map (a vertex of A per vertex of B).
-    query: "adjoint" (core.intermap.zoomout) or "transpose" (zoomout_transpose).
     Bases: core.laplacian's (the method's own Laplacian), via `cache`."""
-    if query not in ("adjoint", "transpose"):
-        raise ValueError(f"query must be 'adjoint' or 'transpose', not {query!r}")
     cache = cache or SpectralCache()
     bA, bB = cache.basis(mesh_A, k_end), cache.basis(mesh_B, k_end)
     phiA, phiB = bA.on_vertices()[:, :k_end], bB.on_vertices()[:, :k_end]
     massB = vertex_mass(bB)
     C0 = induced_functional_map(pm, mesh_A.faces, phiA[:, :k_start], phiB[:, :k_start], massB)
-    zo = intermap.zoomout if query == "adjoint" else zoomout_transpose
-    C, T = zo(C0, phiA, phiB, massB, k_end, step, candidates_A=used_vertices(mesh_A))
+    C, T = intermap.zoomout(C0, phiA, phiB, massB, k_end, step, candidates_A=used_vertices(mesh_A))
     tri, bc = vertices_as_points(T, mesh_A.faces, mesh_A.n_vertices)
-    return ZoomOutResult(PointMap(tri, bc, T, source_index, target_index), C, k_start, k_end, query)
+    return ZoomOutResult(PointMap(tri, bc, T, source_index, target_index), C, k_start, k_end)

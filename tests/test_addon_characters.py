@@ -84,9 +84,10 @@ def test_bodies_result_stored(bodies):
         assert pm["triangles"].shape == (n_b,) and np.allclose(pm["barycentric"].sum(1), 1, atol=1e-5)
 
 
-@pytest.mark.xfail(strict=False, reason="core dense-map quality on the body pair: dominant-bone agreement 0.405 "
-                   "(extrinsic nearest neighbour 0.68; left/right legs swapped, trunk shifted), measured 2026-12-14")
 def test_bodies_dense_map_is_semantically_right(bodies):
+    """Most target vertices land on the source's same dominant bone (same bone names on both
+    rigs): 0.695 measured 2026-12-15 (0.405 before ZoomOut read the map the standard way;
+    an extrinsic nearest neighbour of the two rest poses gets 0.68)."""
     bpy.ops.wm.open_mainfile(filepath=bodies["path"])
     sc = bpy.context.scene
     _, pm = store.load_result(sc)

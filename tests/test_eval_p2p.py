@@ -75,7 +75,7 @@ def test_turned_rotates_about_the_vertical_axis_through_the_centroid():
 
 def test_zoomout_from_a_noisy_spatial_map_recovers_the_copy():
     """A blob and its rescaled copy: a spatial map made noisy (vertices moved 2 rings) is
-    cleaned up by ZoomOut, in both query directions."""
+    cleaned up by ZoomOut."""
     m = synthetic_shapes.blob(3)
     truth = np.arange(m.n_vertices)
     noisy = synthetic_shapes.noisy_vertex_map(m, truth, 0.5, 2, seed=1)
@@ -85,11 +85,10 @@ def test_zoomout_from_a_noisy_spatial_map_recovers_the_copy():
     pm = PointMap(tri, bc, noisy)
     before = rel_error(m, pm, truth).mean()
     copy = Mesh(2.0 * m.vertices, m.faces)
-    for query in ("adjoint", "transpose"):
-        zo = sb.zoomout_from_map(m, copy, pm, k_start=10, k_end=30, query=query)
-        after = rel_error(m, zo.pointmap, truth).mean()
-        assert zo.C.shape == (30, 30)
-        assert after < 0.5 * before, (query, before, after)
+    zo = sb.zoomout_from_map(m, copy, pm, k_start=10, k_end=30)
+    after = rel_error(m, zo.pointmap, truth).mean()
+    assert zo.C.shape == (30, 30)
+    assert after < 0.5 * before, (before, after)
 
 
 def test_pyfm_baseline_returns_a_valid_vertex_map():
@@ -141,7 +140,7 @@ def test_cat_lion_data_transfer_and_zoomout_reach_the_issue_numbers(blender):
     a, b = sb.unit_area_centred(case.mesh_A), sb.unit_area_centred(case.mesh_B)
     pm = blender.data_transfer_map(a, b, normalize=False)
     e_dt = metrics.euclidean_error(case.mesh_A, pm.triangles, pm.barycentric, case.truth).mean()
-    zo = sb.zoomout_from_map(a, b, pm, query="transpose")
+    zo = sb.zoomout_from_map(a, b, pm)
     e_zo = metrics.euclidean_error(case.mesh_A, zo.pointmap.triangles, zo.pointmap.barycentric, case.truth).mean()
     pm90 = blender.data_transfer_map(a, sb.turned(b, 90, np.zeros(3)), normalize=False)
     e_90 = metrics.euclidean_error(case.mesh_A, pm90.triangles, pm90.barycentric, case.truth).mean()

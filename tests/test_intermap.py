@@ -162,3 +162,55 @@ def test_constant_share_tells_a_map_from_a_collapsed_solution():
     collapsed[0, 0] = 0.03
     assert intermap.constant_fidelity(collapsed, const, const) > 0.9
     assert intermap.constant_share(collapsed, const, const) < intermap.CONSTANT_SHARE_MIN
+
+
+def test_pointwise_map_reads_a_known_permutation_both_ways_for_orthogonal_C():
+    """For an orthogonal C (phi_B C = phi_A[perm] exactly) the map read from C is perm, and
+    restricting the candidates keeps the images among them."""
+    rng = np.random.default_rng(6)
+    n, k = 300, 8
+    phi_A = rng.standard_normal((n, k))
+    perm = rng.permutation(n)
+    C0 = _orthogonal_fixing_constant(k, rng)
+    phi_B = phi_A[perm] @ C0.T  # so phi_B C0 = phi_A[perm] and phi_A C0^T = phi_B[perm^-1]
+    assert np.array_equal(intermap.pointwise_map(C0, phi_A, phi_B), perm)
+    cand = np.sort(rng.choice(n, 100, replace=False))
+    T = intermap.pointwise_map(C0, phi_A, phi_B, candidates_A=cand)
+    assert np.isin(T, cand).all()
+    assert np.array_equal(T[np.isin(perm, cand)], perm[np.isin(perm, cand)])
+    with pytest.raises(ShapeCollError, match="bases have"):
+        intermap.pointwise_map(np.eye(k + 1), phi_A, phi_B)
+
+
+@pytest.mark.parametrize("deform", ["stretch", "bulge"])
+def test_zoomout_cleans_a_noisy_map_between_non_isometric_shapes(deform):
+    """A blob and a non-isometrically deformed, shuffled copy with a known map; every vertex
+    of the initial map moved 3 rings away. ZoomOut 10 -> 40 functions must cut the mean
+    error to under 0.35 of the initial one. (The adjoint query, nearest row of Phi_A to
+    Phi_B C, reaches only 0.42 of it on the stretched copy: 0.0287 from 0.0690.)"""
+    from core.laplacian import SpectralCache
+    from core.mesh import Mesh
+    from core.pointmap import vertex_mass
+
+    import synthetic_shapes as ss
+
+    A = ss.blob(3)
+    v = A.vertices
+    if deform == "stretch":
+        B0 = Mesh(v * [1.0, 1.6, 1.0], A.faces)
+    else:
+        B0 = Mesh(v * (1 + 0.5 * np.exp(-4 * np.sum((v - [1.5, 0, 0]) ** 2, 1)))[:, None], A.faces)
+    B, truth = ss.rigid_shuffled_copy(B0, seed=2)  # B vertex i corresponds to A vertex truth[i]
+    cache = SpectralCache()
+    phi_A = cache.basis(A, 40).on_vertices()[:, :40]
+    bB = cache.basis(B, 40)
+    phi_B, mass_B = bB.on_vertices()[:, :40], vertex_mass(bB)
+    T0 = ss.noisy_vertex_map(A, truth, 1.0, 3, seed=1)
+
+    def err(T):
+        return np.linalg.norm(v[T] - v[truth], axis=1).mean() / np.sqrt(A.total_area())
+
+    C0 = phi_B[:, :10].T @ (mass_B[:, None] * phi_A[T0, :10])
+    C, T = intermap.zoomout(C0, phi_A, phi_B, mass_B, 40, step=5)
+    assert C.shape == (40, 40)
+    assert err(T) < 0.35 * err(T0), (err(T0), err(T))
