@@ -28,15 +28,14 @@ Thesis: good maps at 80 % matching accuracy on FAUST and at 40 % on the 40-face 
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import datasets
+from .p2p import run_score_p2p
 
 DESCRIPTION = "map quality when 0-60 % of the matches are deliberately wrong (cat/lion, ICT faces)"
 
@@ -45,7 +44,6 @@ QUICK_LEVELS = (0, 50)
 DRAWS = {"cat_lion": 3, "ict": 2}
 ICT_EXPRESSIONS = 20
 ICT_GEODESIC_SAMPLES = 1500
-SCORER = datasets.REPO.parent / "shared" / "tools" / "score_p2p.py"
 
 
 @dataclass
@@ -95,20 +93,6 @@ def corrupted_matching(n: int, order: list[int], k: int, seed: int) -> list[tupl
     return [(i, int(b_of[i])) for i in range(n)]
 
 
-def score_p2p(mesh_path: str, pm, gt_path) -> tuple[float, float, float] | None:
-    """(mean, share < 0.05, share < 0.10) printed by ../shared/tools/score_p2p.py, None if absent."""
-    if not SCORER.exists():
-        return None
-    with tempfile.TemporaryDirectory() as d:
-        f = os.path.join(d, "p2p.npz")
-        pm.save_npz(f)
-        res = subprocess.run([sys.executable, str(SCORER), str(mesh_path), f, str(gt_path)],
-                             capture_output=True, text=True, timeout=600)
-    if res.returncode != 0:
-        raise RuntimeError(f"score_p2p.py failed on {mesh_path}: {res.stderr.strip()[-500:]}")
-    return tuple(float(x) for x in res.stdout.split()[:3])
-
-
 def load_case(name: str):
     """(A, B, gt_b, gt_a, gt_path): ground truth B vertex gt_b[i] <-> A vertex gt_a[i]."""
     if name == "cat_lion":
@@ -156,7 +140,7 @@ def run_case(name: str, levels, draws: int, args, out) -> list[dict]:
             truth = gt_a if sample is None else gt_a[sample]
             geo = metrics.summary(metrics.geodesic_error(mA, pm.triangles[rows], pm.barycentric[rows], truth))
             euc = metrics.summary(metrics.euclidean_error(mA, pm.triangles[gt_b], pm.barycentric[gt_b], gt_a))
-            sp = score_p2p(mA.name, pm, gt_path) if gt_path is not None else None
+            sp = run_score_p2p(mA.name, pm, gt_path) if gt_path is not None else None
             rec = {"dataset": name, "draw": draw, "level": p, "k": k, "wrong": wrong, "accuracy": 1 - wrong / n,
                    "base_pair": (base, base_b), "used_base": tuple(res.base_pair), "matches": matches,
                    "geodesic": geo, "euclidean": euc, "score_p2p": sp, "seconds": t_corr,
