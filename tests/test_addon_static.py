@@ -77,7 +77,7 @@ def test_static_bodies_get_a_uv_map_and_no_pose_labels(static_bodies):
 
 
 @pytest.mark.xfail(strict=False, reason="core map quality on the body pair: dominant-bone agreement 0.02-0.21 for the "
-                   "two-shape map (collection path 0.405, extrinsic nearest neighbour 0.68), measured 2026-12-14")
+                   "two-shape map (collection path 0.695 since 2026-12-15, extrinsic nearest neighbour 0.68), measured 2026-12-14")
 def test_static_bodies_map_is_semantically_right(static_bodies):
     """Most target vertices land on the source's same bone (same bone names on both rigs)."""
     assert static_bodies["agree"] > 0.6
