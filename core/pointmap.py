@@ -6,7 +6,8 @@ core.intermap.spectral_embeddings: A's vertices at the rows of Phi_A C^T, B's ve
 the rows of Phi_B (the direction of ZoomOut's reference code and pyFM; the adjoint one,
 Phi_B C against Phi_A, was measured worse, see core.intermap.pointwise_map), and:
 
-- `nearest_neighbour_map`: the baseline, b -> the A vertex whose embedded row is nearest;
+- `nearest_pointmap`: the baseline, b -> the A vertex whose embedded row is nearest
+  (core.intermap.pointwise_map);
 - `precise_map` (deblurring, Ezuz & Ben-Chen 2017): b -> the nearest point of A's surface
   embedded by Phi_A C^T (each triangle embedded by its corners), i.e. the vertex-to-point
   map P minimising ||P Phi_A C^T - Phi_B||^2, which separates per target vertex into a
@@ -186,14 +187,6 @@ def nearest_corner(mesh_A: Mesh, triangles: np.ndarray, barycentric: np.ndarray)
 # the maps
 
 
-def nearest_neighbour_map(basis_A_on_verts: np.ndarray, basis_B_on_verts: np.ndarray, C: np.ndarray,
-                          candidates_A: np.ndarray | None = None) -> np.ndarray:
-    """(n_B,) vertex of A for every vertex of B from C (k_B, k_A): core.intermap.pointwise_map
-    (nearest row of Phi_A C^T to each row of Phi_B). candidates_A restricts the images (e.g.
-    to vertices used by a triangle)."""
-    return pointwise_map(C, basis_A_on_verts, basis_B_on_verts, candidates_A)
-
-
 def precise_map(meshA: Mesh, embA: np.ndarray, embB: np.ndarray, chunk: int = 512,
                 return_stats: bool = False):
     """(triangles (n_B,), barycentric (n_B, 3)): each row of embB (n_B, p) projected on the
@@ -276,7 +269,7 @@ def used_vertices(mesh: Mesh) -> np.ndarray:
 def nearest_pointmap(meshA: Mesh, phi_A: np.ndarray, phi_B: np.ndarray, C: np.ndarray,
                      source_index: int = 0, target_index: int = 0) -> PointMap:
     """The baseline as a PointMap: spectral nearest neighbours, each image on a triangle corner."""
-    v = nearest_neighbour_map(phi_A, phi_B, C, candidates_A=used_vertices(meshA))
+    v = pointwise_map(C, phi_A, phi_B, candidates_A=used_vertices(meshA))
     tri, bc = vertices_as_points(v, meshA.faces, meshA.n_vertices)
     return PointMap(tri, bc, v, source_index, target_index)
 
@@ -338,11 +331,11 @@ def denoised_map(meshA: Mesh, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: np.n
     if samples is not None:
         phi_B = phi_B[samples]
         mass_B = mass_B[samples] / mass_B[samples].sum()
-    v = nearest_neighbour_map(phi_A, phi_B, C, candidates_A=cand)
+    v = pointwise_map(C, phi_A, phi_B, candidates_A=cand)
     for _ in range(rounds):
         F = phi_B.T @ (mass_B[:, None] * phi_A[v])
         C = laplacian_lowpass(F, lA, lB, mu)
-        v_new = nearest_neighbour_map(phi_A, phi_B, C, candidates_A=cand)
+        v_new = pointwise_map(C, phi_A, phi_B, candidates_A=cand)
         if np.array_equal(v_new, v):
             break
         v = v_new

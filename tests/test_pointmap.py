@@ -11,6 +11,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from core import pointmap  # noqa: E402
 from core.errors import ShapeCollError  # noqa: E402
+from core.intermap import pointwise_map  # noqa: E402
 from core.mesh import Mesh  # noqa: E402
 
 
@@ -75,7 +76,7 @@ def test_nearest_map_and_points_on_an_identical_shuffled_mesh(tmp_path):
     perm = rng.permutation(mesh.n_vertices)
     phi_A = np.concatenate([np.ones((mesh.n_vertices, 1)), mesh.vertices], 1)
     phi_B = phi_A[perm]
-    v = pointmap.nearest_neighbour_map(phi_A, phi_B, np.eye(4))
+    v = pointwise_map(np.eye(4), phi_A, phi_B)
     assert np.array_equal(v, perm)
     pm = pointmap.nearest_pointmap(mesh, phi_A, phi_B, np.eye(4), 3, 5)
     np.testing.assert_allclose(pm.points(mesh), mesh.vertices[perm])
