@@ -164,8 +164,7 @@ def align_embeddings(diffs_small: ShapeDifferences, diffs_large: ShapeDifference
                 break
         if certify:
             res = procrustes_match(P, Q, certify=True)
-    err = float(np.sqrt(max(res.objective, 0.0)) / (np.linalg.norm(P) + np.linalg.norm(Q[:, res.assignment])))
-    return Alignment(inner_product, d, P, Q, res, err)
+    return Alignment(inner_product, d, P, Q, res, normalized_error(P, Q, res))
 
 
 def match_collections(A: Collection, B: Collection, settings: MethodSettings | None = None, *,
@@ -229,8 +228,7 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         rounds.append((base, chosen, als))
         if probing:  # a probe that does not lower the error ends the search
             probing = False
-            earlier = [r for r in rounds[:-1] if _self_consistent(r[0], r[1], swap)] or rounds[:-1]
-            if chosen.error >= min(r[1].error for r in earlier):
+            if chosen.error >= _best_round(rounds[:-1], swap)[1].error:
                 break
         proposals = _closest_pairs(chosen, swap)  # matched pairs, closest first
         if proposals[0] not in history:
@@ -243,10 +241,7 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
             break
         probing, probes, base = True, probes + 1, fresh[0]
     report(progress, "alignment", 1.0)
-    # keep, among the rounds whose base pair is matched to itself by its own alignment
-    # (self-consistent), the one with the lowest alignment error (any round if none is)
-    consistent = [r for r in rounds if _self_consistent(r[0], r[1], swap)]
-    final_base, chosen, als = min(consistent or rounds, key=lambda r: r[1].error)
+    final_base, chosen, als = _best_round(rounds, swap)
     if certify:
         t0 = time.perf_counter()
         report(progress, "certificate (PM-SDP)", 0.0)
@@ -256,8 +251,7 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         else:  # keep the better rounding, with the certificate's bound
             chosen.procrustes.lower_bound = cert.lower_bound
             chosen.procrustes.gap = chosen.procrustes.objective - cert.lower_bound
-        chosen.error = float(np.sqrt(max(chosen.procrustes.objective, 0.0))
-                             / (np.linalg.norm(chosen.P) + np.linalg.norm(chosen.Q[:, chosen.procrustes.assignment])))
+        chosen.error = normalized_error(chosen.P, chosen.Q, chosen.procrustes)
         report(progress, "certificate (PM-SDP)", 1.0)
         timings["certificate"] = time.perf_counter() - t0
     res = chosen.procrustes
@@ -289,6 +283,19 @@ def _closest_pairs(al: Alignment, swap: bool) -> list[tuple[int, int]]:
     pairs = [(int(al.procrustes.assignment[i]), int(i)) if swap else (int(i), int(al.procrustes.assignment[i]))
              for i in order]
     return pairs
+
+
+def normalized_error(P: np.ndarray, Q: np.ndarray, res: ProcrustesResult) -> float:
+    """||R P - Q X||_F / (||P||_F + ||Q X||_F) of a Procrustes result (P (d, n1), Q (d, n2))."""
+    return float(np.sqrt(max(res.objective, 0.0)) / (np.linalg.norm(P) + np.linalg.norm(Q[:, res.assignment])))
+
+
+def _best_round(rounds: list, swap: bool) -> tuple:
+    """Among rounds (base, Alignment, alignments) those whose base pair is matched to itself
+    by its own alignment (self-consistent), the one with the lowest alignment error (any
+    round if none is)."""
+    consistent = [r for r in rounds if _self_consistent(r[0], r[1], swap)]
+    return min(consistent or rounds, key=lambda r: r[1].error)
 
 
 def _self_consistent(base: tuple[int, int], al: Alignment, swap: bool) -> bool:

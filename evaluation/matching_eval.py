@@ -259,9 +259,8 @@ def match_fixed(emb: EmbeddingCache, initial_base: tuple[int, int], combination:
         d = d_energy if dimension is None else int(dimension)
         P, Q = _scaled(ca[:, :d].T), _scaled(cb[:, :d].T)
         res = procrustes_match(P, Q, certify=False)
-        err = float(np.sqrt(max(res.objective, 0.0)) / (np.linalg.norm(P) + np.linalg.norm(Q[:, res.assignment])))
         calls.append((res, d_energy))
-        return core_matching.Alignment(inner_product, d, P, Q, res, err)
+        return core_matching.Alignment(inner_product, d, P, Q, res, core_matching.normalized_error(P, Q, res))
 
     settings = MethodSettings(**{**emb.settings.to_dict(), "inner_product": COMBINATIONS[combination][0],
                                  "beta": beta})
