@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from . import datasets
+from . import datasets, matching_eval
 from .sbc14_baseline import sbc14_match
 
 DESCRIPTION = "matching accuracy vs SBC14 (diffusion maps + affine CPD) for 5-40 ICT faces"
@@ -83,8 +83,8 @@ def draw_collections(n: int, draw: int):
 
 
 def accuracy(matches, truth_b) -> float:
-    """Share of matches (a, b) with truth_b[b] == a."""
-    return float(np.mean([int(truth_b[b]) == int(a) for a, b in matches]))
+    """Share of matches (a, b) with truth_b[b] == a (truth_b a permutation: B shape -> A shape)."""
+    return matching_eval.accuracy(matches, np.argsort(truth_b))  # partner of A's shape a: argsort
 
 
 def _fmt(accs) -> str:

@@ -640,6 +640,23 @@ def _growth(results: list[dict], size_key: str) -> dict:
     return out
 
 
+def _label_axes(ax, xlabel: str, ylabel: str, legend_size: int) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=legend_size)
+
+
+def _saved(plt, fig, out, name: str, title: str) -> Path:
+    """Title, save as out.figure_path(name) and close the figure; returns the path."""
+    fig.suptitle(title)
+    fig.tight_layout()
+    p = out.figure_path(name)
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
 def _plot(out, axes: list[tuple[str, str, list[dict]]]) -> list[Path]:
     from .report import pyplot
 
@@ -660,16 +677,8 @@ def _plot(out, axes: list[tuple[str, str, list[dict]]]) -> list[Path]:
                 ax.loglog(sizes[ok], t[ok], "k-s", label=lbl, lw=2.5)
             else:
                 ax.loglog(sizes[ok], t[ok], "o-", color=colors[2 * i], label=lbl, lw=1.2)
-        ax.set_xlabel(label)
-        ax.set_ylabel("seconds (upper bounds: shared machine)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle("shapecoll: time per stage (1 BLAS thread)")
-    fig.tight_layout()
-    p = out.figure_path("scaling_time")
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+        _label_axes(ax, label, "seconds (upper bounds: shared machine)", 7)
+    paths.append(_saved(plt, fig, out, "scaling_time", "shapecoll: time per stage (1 BLAS thread)"))
     fig, axs = plt.subplots(1, len(axes), figsize=(6.5 * len(axes), 5), squeeze=False)
     for ax, (label, size_key, results) in zip(axs[0], axes):
         sizes = np.array([r[size_key] for r in results], float)
@@ -680,16 +689,8 @@ def _plot(out, axes: list[tuple[str, str, list[dict]]]) -> list[Path]:
             ok = np.isfinite(m)
             if ok.any():
                 ax.loglog(sizes[ok], m[ok], "o-", label=lbl)
-        ax.set_xlabel(label)
-        ax.set_ylabel("MiB (peak RSS of a fresh subprocess)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle("shapecoll: peak memory")
-    fig.tight_layout()
-    p = out.figure_path("scaling_memory")
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+        _label_axes(ax, label, "MiB (peak RSS of a fresh subprocess)", 8)
+    paths.append(_saved(plt, fig, out, "scaling_memory", "shapecoll: peak memory"))
     return paths
 
 
