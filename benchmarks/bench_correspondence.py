@@ -5,7 +5,7 @@
 
 1. cat/lion (../shared/data/sumner_cat_lion; lion = B target, cat = A source; ground truth
    lion2cat_pyfm.txt): the matching (core.matching), then the correspondence for the base
-   pair: (a) spectral nearest neighbours, (b) deblurred + denoised, (c) (b) + RHM, and
+   pair: (a) spectral nearest neighbours, (b) deblurred (default), (c) (b) + RHM, and
    (d) (b) without the Laplacian regularizer (the SBC14 energy), all in the same run. Mean
    geodesic error / sqrt(area) (heat method, core.metrics) and the shares under 0.05 / 0.1,
    with ../shared/tools/score_p2p.py's Euclidean numbers beside them; per-stage seconds.
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -38,9 +37,9 @@ from core.laplacian import SpectralCache  # noqa: E402
 from core.matching import match_collections  # noqa: E402
 from core.settings import MethodSettings  # noqa: E402
 from core.shape_difference import shape_differences  # noqa: E402
+from evaluation.p2p import run_score_p2p  # noqa: E402
 
 DATA = Path(os.environ.get("SHAPECOLL_DATA", REPO.parent / "shared" / "data"))
-SCORER = REPO.parent / "shared" / "tools" / "score_p2p.py"
 
 
 def row(name, e, extra=""):
@@ -51,14 +50,9 @@ def row(name, e, extra=""):
 
 
 def score_p2p(mesh_path, pm, gt_path) -> str:
-    if not SCORER.exists() or mesh_path is None:
-        return ""
-    with tempfile.TemporaryDirectory() as d:
-        f = os.path.join(d, "p2p.npz")
-        pm.save_npz(f)
-        out = subprocess.run([sys.executable, str(SCORER), str(mesh_path), f, str(gt_path)], capture_output=True,
-                             text=True, timeout=300).stdout.strip()
-    return f"   | score_p2p.py (Euclidean): {out}"
+    """score_p2p.py's numbers as the table's last column ("" when it or the mesh file is absent)."""
+    res = run_score_p2p(str(mesh_path), pm, str(gt_path)) if mesh_path is not None else None
+    return "" if res is None else "   | score_p2p.py (Euclidean): {:.4f} {:.3f} {:.3f}".format(*res)
 
 
 def smooth_function(mesh) -> np.ndarray:
@@ -120,7 +114,7 @@ def run_case(title, A, B, gt_b, gt_a, true_matches, settings, args, mesh_paths=N
     print(f"  correspondence base pair {res.base_pair}: solve size {res.solve_size} (of k1 = {res.C.shape[0]}), "
           f"ICP {res.icp_iterations} iterations (last change {res.icp_change:.1e})")
     evaluate("(a) spectral nearest neighbours", res_nn)
-    _, t_geo = evaluate("(b) deblurred + denoised", res)
+    _, t_geo = evaluate("(b) deblurred (default)", res)
     if not args.skip_rhm:
         t0 = time.perf_counter()
         pm_rhm = refine_with_rhm(A.shapes[res.base_pair[0]], B.shapes[res.base_pair[1]], res.base_map, cache,

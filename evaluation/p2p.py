@@ -9,7 +9,7 @@ expression 0 (jawOpen, shape 0 on both sides).
 
 Methods (all maps from B's vertices to points on A):
 - ours, from the two collections (core.matching + core.correspondence): spectral nearest
-  neighbours of the inter-map, the deblurred + denoised map (the default), and that map
+  neighbours of the inter-map, the deblurred map (the default), and that map
   refined by Reversible Harmonic Maps (core.rhm). Our map comes out on the base pair the
   matching chose; it is carried to the scored pair by the intra-maps
   (core.correspondence.map_between; the collections share faces, so the triangles and
@@ -231,14 +231,14 @@ def ours_maps(case: Case, skip_rhm: bool = False, settings=None) -> tuple[dict, 
     maps["ours: spectral nearest neighbours"] = (map_between(A, B, res_nn, *case.pair), time.perf_counter() - t0)
     t0 = time.perf_counter()
     res = correspond(A, B, match, settings, cache=cache)
-    maps["ours: deblurred + denoised (default)"] = (map_between(A, B, res, *case.pair), time.perf_counter() - t0)
+    maps["ours: deblurred (default)"] = (map_between(A, B, res, *case.pair), time.perf_counter() - t0)
     if not skip_rhm:
         t0 = time.perf_counter()
         ia, ib = res.base_pair
         pm = refine_with_rhm(A.shapes[ia], B.shapes[ib], res.base_map, cache, settings, None, ia, ib)
         res_rhm = dataclasses.replace(res, maps=[pm])
         maps["ours: deblurred + RHM"] = (map_between(A, B, res_rhm, *case.pair),
-                                         maps["ours: deblurred + denoised (default)"][1] + time.perf_counter() - t0)
+                                         maps["ours: deblurred (default)"][1] + time.perf_counter() - t0)
     info = {"matching_s": t_match, "matching_accuracy": acc, "base_pair": [int(x) for x in res.base_pair],
             "match": match.to_json(), "correspondence": res.to_json()}
     return maps, info

@@ -4,7 +4,7 @@
 
 The true matching of cat/lion (10 pairs; cat = A source, lion = B target) and of two ICT
 faces (20 expressions, B's vertices shuffled) is corrupted on purpose, then handed to
-core.correspondence.correspond (default settings: deblurred + denoised map, no RHM unless
+core.correspondence.correspond (default settings: deblurred map, no RHM unless
 --rhm); the base map (B's base shape -> A's base shape) is scored.
 
 Corruption of a draw (seeded by the draw): a base pair is drawn among the true pairs and the
