@@ -32,13 +32,11 @@ dominated by the largest displacements (squared distances). Both are available
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
 
 from .collection import Collection
 from .embedding import frobenius_distance_matrix
 from .functional_maps import welded_selection
-from .laplacian import LaplaceOperator, SpectralCache
+from .laplacian import LaplaceOperator, SpectralCache, connected_pieces
 from .progress import report
 from .settings import MethodSettings
 
@@ -48,12 +46,7 @@ EXTRINSIC_RANK = 3  # E = B B^T with B (k1, 3)
 def n_pieces(op: LaplaceOperator) -> int:
     """Connected pieces of the welded triangle mesh behind `op` (whatever its kind: a
     point-cloud operator's own connectivity is its kNN graph, not the mesh's)."""
-    f = np.asarray(op.welded.faces)
-    n = len(op.welded.vertices)
-    i = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
-    j = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    g = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    return int(csgraph.connected_components(g, directed=False)[0])
+    return connected_pieces(np.asarray(op.welded.faces), len(op.welded.vertices))
 
 
 def normalized_coordinates(op: LaplaceOperator) -> np.ndarray:

@@ -109,7 +109,8 @@ class LaplaceOperator:
         return int(self.mass.shape[0])
 
 
-def _components(faces: np.ndarray, n: int) -> int:
+def connected_pieces(faces: np.ndarray, n: int) -> int:
+    """Number of connected pieces of the triangle mesh (faces (m, 3) over n vertices)."""
     i = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
     j = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
     g = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
@@ -123,7 +124,7 @@ def laplace_operator(mesh: Mesh, kind: str = "auto", n_neighbors: int = 30) -> L
     if kind not in ("auto", "mesh", "point_cloud"):
         raise ValueError(f"kind must be auto, mesh or point_cloud, not {kind!r}")
     w = weld_mesh(mesh)
-    n_comp = _components(w.faces, len(w.vertices))
+    n_comp = connected_pieces(w.faces, len(w.vertices))
     area = 0.5 * np.linalg.norm(np.cross(w.vertices[w.faces[:, 1]] - w.vertices[w.faces[:, 0]],
                                          w.vertices[w.faces[:, 2]] - w.vertices[w.faces[:, 0]]), axis=1).sum()
     if not area > 0:
