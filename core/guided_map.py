@@ -144,13 +144,16 @@ def _best_per_query(q: np.ndarray, cost: np.ndarray, n_q: int) -> np.ndarray:
 def walk_to_nearest(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, start: np.ndarray,
                     max_steps: int = 32, chunk: int = 4096) -> np.ndarray:
     """(n,) welded vertex nearest each row of X (n, p) found by walking from `start` (n,)
-    over g's one-rings in the space emb_w (n_w, p) until no neighbour is closer."""
+    over g's one-rings in the space emb_w (n_w, p) until no neighbour is closer (distances
+    ranked in float32, |v|^2 - 2 v.x)."""
+    E = np.ascontiguousarray(emb_w, np.float32)
+    ee = np.einsum("ij,ij->i", E, E)
     cur = np.asarray(start, np.int64).copy()
     for s in range(0, len(X), chunk):
-        x, c = X[s:s + chunk], cur[s:s + chunk]
+        x, c = np.ascontiguousarray(X[s:s + chunk], np.float32), cur[s:s + chunk]
         for _ in range(max_steps):
             q, v = _row_pairs(g.ring1, c)
-            d = np.sum((emb_w[v] - x[q]) ** 2, axis=1)
+            d = ee[v] - 2.0 * np.einsum("ij,ij->i", E[v], x[q])
             nxt = v[_best_per_query(q, d, len(c))]
             if np.array_equal(nxt, c):
                 break
@@ -165,22 +168,18 @@ def project_near(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, start: np.nd
     the faces around the welded vertex start (n,) (a vertex nearest to it: walk_to_nearest)
     of the surface embedded by emb_w (n_w, p)."""
     F = g.faces
-    E0, E1, E2 = emb_w[F[:, 0]], emb_w[F[:, 1]], emb_w[F[:, 2]]
-    e0, e1 = E1 - E0, E2 - E0
-    fa, fb, fc = (np.einsum("ij,ij->i", e0, e0), np.einsum("ij,ij->i", e0, e1), np.einsum("ij,ij->i", e1, e1))
-    e0v0, e1v0, v0v0 = np.einsum("ij,ij->i", e0, E0), np.einsum("ij,ij->i", e1, E0), np.einsum("ij,ij->i", E0, E0)
-    del E0, E1, E2, e0, e1
     face = np.empty(len(X), np.int64)
     bary = np.empty((len(X), 3))
     for s in range(0, len(X), chunk):
         x, c = X[s:s + chunk], start[s:s + chunk]
         q, f = _row_pairs(g.vertex_faces, c)
-        xq = x[q]
-        y0, y1, y2 = (np.einsum("ij,ij->i", xq, emb_w[F[f, k]]) for k in range(3))
-        yy = np.einsum("ij,ij->i", x, x)[q]
-        # e0.(V0 - y) = e0.V0 - (y.V1 - y.V0), |V0 - y|^2 = V0.V0 - 2 y.V0 + y.y (core.pointmap.precise_map)
-        d2, bc = closest_in_triangle(fa[f], fb[f], fc[f], e0v0[f] - (y1 - y0), e1v0[f] - (y2 - y0),
-                                     v0v0[f] - 2 * y0 + yy)
+        uf, inv = np.unique(f, return_inverse=True)  # the faces this chunk needs, once each
+        E0, E1, E2 = emb_w[F[uf, 0]], emb_w[F[uf, 1]], emb_w[F[uf, 2]]
+        e0, e1 = E1 - E0, E2 - E0
+        dot = lambda u, v: np.einsum("ij,ij->i", u, v)  # noqa: E731
+        fa, fb, fc = dot(e0, e0)[inv], dot(e0, e1)[inv], dot(e1, e1)[inv]
+        d0 = E0[inv] - x[q]  # V0 - y for every (query, face) pair
+        d2, bc = closest_in_triangle(fa, fb, fc, dot(e0[inv], d0), dot(e1[inv], d0), dot(d0, d0))
         best = _best_per_query(q, d2, len(c))
         face[s:s + chunk] = f[best]
         bary[s:s + chunk] = bc[best]
