@@ -58,40 +58,58 @@ def _group(H: np.ndarray, X: np.ndarray, Y: np.ndarray, weight: float) -> None:
 
 
 class DescriptorSystem:
-    """The terms of E for one descriptor family, built once at size k_max; `solve(k)` fits C at
-    any k <= k_max from the leading blocks (the bases are nested, so the leading k x k block
-    of an operator at k_max is the operator at k). desc_A (nw_A, p), desc_B (nw_B, p):
-    corresponding descriptors on the welded vertices of the two bases (rescaled here to unit
-    S-norm per column)."""
+    """The terms of E for one set of corresponding descriptors, built once at size k_max;
+    `solve(k)` fits C at any k <= k_max from the leading blocks (the bases are nested, so the
+    leading k x k block of an operator at k_max is the operator at k). desc_A (nw_A, p),
+    desc_B (nw_B, p): corresponding descriptors on the welded vertices of the two bases
+    (rescaled here to unit S-norm per column)."""
 
     def __init__(self, basis_A: SpectralBasis, basis_B: SpectralBasis, desc_A: np.ndarray, desc_B: np.ndarray,
                  k_max: int, w_descriptors: float = W_DESCRIPTORS, w_laplacian: float = W_LAPLACIAN,
                  w_commutativity: float = W_COMMUTATIVITY, w_orientation: float = W_ORIENTATION):
         if desc_A.shape[1] != desc_B.shape[1]:
             raise ValueError(f"descriptor counts differ: {desc_A.shape[1]} on A, {desc_B.shape[1]} on B")
-        k = self.k_max = int(min(k_max, basis_A.k, basis_B.k))
+        self.bases = (basis_A, basis_B)
+        self.k_max = k = int(min(k_max, basis_A.k, basis_B.k))
+        self.weights = {"descriptors": w_descriptors, "laplacian": w_laplacian,
+                        "commutativity": w_commutativity, "orientation": w_orientation}
         DA = descriptors.normalized(np.asarray(desc_A, float), basis_A.operator.mass)
         DB = descriptors.normalized(np.asarray(desc_B, float), basis_B.operator.mass)
         self.coef_A = basis_A.eigenvectors[:, :k].T @ (basis_A.operator.mass[:, None] * DA)  # (k, p)
         self.coef_B = basis_B.eigenvectors[:, :k].T @ (basis_B.operator.mass[:, None] * DB)
-        self.groups = [(np.diag(basis_A.eigenvalues[:k])[None], np.diag(basis_B.eigenvalues[:k])[None], w_laplacian)]
-        if w_commutativity > 0:
-            self.groups.append((descriptors.multiplication_operators(basis_A, DA, k),
-                                descriptors.multiplication_operators(basis_B, DB, k), w_commutativity))
-        if w_orientation > 0:
-            self.groups.append((descriptors.orientation_operators(basis_A, DA, k),
-                                descriptors.orientation_operators(basis_B, DB, k), w_orientation))
-        self.w_descriptors = w_descriptors
+        builders = {"commutativity": descriptors.multiplication_operators,
+                    "orientation": descriptors.orientation_operators}
+        # operator groups per descriptor: {name: (X (p, k, k) on A, Y (p, k, k) on B)}
+        self.operators = {name: (build(basis_A, DA, k), build(basis_B, DB, k))
+                          for name, build in builders.items() if self.weights[name] > 0}
+
+    def extended(self, desc_A: np.ndarray, desc_B: np.ndarray, k_max: int | None = None) -> "DescriptorSystem":
+        """This system with the descriptors desc_A, desc_B (nw, q) added, at size
+        min(k_max, this one's). Each descriptor's terms are independent, so only the new
+        descriptors' operators are computed."""
+        k = self.k_max if k_max is None else int(min(k_max, self.k_max))
+        w = self.weights
+        new = DescriptorSystem(*self.bases, desc_A, desc_B, k, w["descriptors"], w["laplacian"],
+                               w["commutativity"], w["orientation"])
+        new.coef_A = np.hstack([new.coef_A, self.coef_A[:k]])
+        new.coef_B = np.hstack([new.coef_B, self.coef_B[:k]])
+        for name, (X, Y) in self.operators.items():
+            Xn, Yn = new.operators[name]
+            new.operators[name] = (np.concatenate([Xn, X[:, :k, :k]]), np.concatenate([Yn, Y[:, :k, :k]]))
+        return new
 
     def solve(self, k: int) -> np.ndarray:
         """(k, k) C minimising E on the leading k functions of both bases."""
         k = int(min(k, self.k_max))
+        basis_A, basis_B = self.bases
         A, B = self.coef_A[:k], self.coef_B[:k]
-        scale = self.w_descriptors / max(k * float(np.sum(A * A)), 1e-300)
+        scale = self.weights["descriptors"] / max(k * float(np.sum(A * A)), 1e-300)
         H = scale * np.kron(np.eye(k), A @ A.T)
         rhs = scale * (B @ A.T).ravel()
-        for X, Y, w in self.groups:
-            _group(H, X[:, :k, :k], Y[:, :k, :k], w)
+        _group(H, np.diag(basis_A.eigenvalues[:k])[None], np.diag(basis_B.eigenvalues[:k])[None],
+               self.weights["laplacian"])
+        for name, (X, Y) in self.operators.items():
+            _group(H, X[:, :k, :k], Y[:, :k, :k], self.weights[name])
         H[np.diag_indices_from(H)] += 1e-12 * np.trace(H) / len(H)
         return np.linalg.solve(H, rhs).reshape(k, k)
 

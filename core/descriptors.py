@@ -82,9 +82,10 @@ def welded_geometry(basis: SpectralBasis) -> tuple[np.ndarray, np.ndarray]:
     return v, outward_faces(v, op.welded.faces)
 
 
-def face_gradients(vertices: np.ndarray, faces: np.ndarray, F: np.ndarray):
-    """(G (m, 3, p) per-face gradients of the piecewise-linear functions F (n, p), unit
-    normals (m, 3), face areas (m,)). Degenerate faces get zero gradients."""
+def hat_gradients(vertices: np.ndarray, faces: np.ndarray):
+    """(g (3, m, 3): gradient of each corner's hat function on each face, unit normals (m, 3),
+    face areas (m,)). Degenerate faces get zero gradients. The gradient of a piecewise-linear
+    function F (n, ...) on face t is sum_c g[c, t] F[faces[t, c]]."""
     v0, v1, v2 = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
     n = np.cross(v1 - v0, v2 - v0)
     a2 = np.linalg.norm(n, axis=1)
@@ -92,30 +93,33 @@ def face_gradients(vertices: np.ndarray, faces: np.ndarray, F: np.ndarray):
     nu = np.zeros_like(n)
     nu[ok] = n[ok] / a2[ok, None]
     inv = np.where(ok, 1.0 / np.where(ok, a2, 1.0), 0.0)[:, None]
-    G = np.zeros((len(faces), 3, F.shape[1]))
-    for c, opp in ((0, v2 - v1), (1, v0 - v2), (2, v1 - v0)):
-        g = np.cross(nu, opp) * inv  # gradient of corner c's hat function
-        G += g[:, :, None] * F[faces[:, c]][:, None, :]
-    return G, nu, 0.5 * a2
+    g = np.stack([np.cross(nu, opp) * inv for opp in (v2 - v1, v0 - v2, v1 - v0)])
+    return g, nu, 0.5 * a2
 
 
 def multiplication_operators(basis: SpectralBasis, D: np.ndarray, k: int) -> np.ndarray:
     """(p, k, k) Phi^T S diag(d) Phi for each column d of D (nw, p)."""
     phi = basis.eigenvectors[:, :k]
-    w = basis.operator.mass[:, None] * phi  # (nw, k)
-    return np.einsum("ni,np,nj->pij", w, D, phi, optimize=True)
+    n, p = D.shape
+    wd = (basis.operator.mass[:, None] * D)[:, :, None] * phi[:, None, :]  # (nw, p, k)
+    return (phi.T @ wd.reshape(n, p * k)).reshape(k, p, k).transpose(1, 0, 2)
 
 
 def orientation_operators(basis: SpectralBasis, D: np.ndarray, k: int) -> np.ndarray:
     """(p, k, k) O_d[i, j] = int phi_i <n x grad d, grad phi_j> dA for each column d of D
-    (nw, p), integrated per face with phi_i at the face's mean (module docstring)."""
+    (nw, p), integrated per face with phi_i at the face's mean (module docstring). Per face
+    the integrand is linear in phi_j's corner values, sum_c a_c phi_j(corner c) with
+    a_c = <n x grad d, grad hat_c>, so each O_d is one (k x m) (m x k) product."""
     v, f = welded_geometry(basis)
     phi = basis.eigenvectors[:, :k]
-    g_phi, nu, area = face_gradients(v, f, phi)     # (m, 3, k)
-    g_d, _, _ = face_gradients(v, f, D)              # (m, 3, p)
-    rot = np.cross(nu[:, :, None], g_d, axis=1)      # (m, 3, p): n x grad d
-    m, p = rot.shape[0], rot.shape[2]
-    inner = np.matmul(np.transpose(rot, (0, 2, 1)), g_phi)  # (m, p, k): <n x grad d, grad phi_j>
-    left = phi[f].mean(1) * area[:, None]            # (m, k)
-    ops = (left.T @ inner.reshape(m, p * k)).reshape(k, p, k)
-    return np.transpose(ops, (1, 0, 2))
+    g, nu, area = hat_gradients(v, f)                                  # (3, m, 3)
+    grad_d = sum(g[c][:, :, None] * D[f[:, c]][:, None, :] for c in range(3))  # (m, 3, p)
+    rot = np.cross(nu[:, :, None], grad_d, axis=1)                     # (m, 3, p): n x grad d
+    a = np.einsum("cmx,mxp->cmp", g, rot)                              # (3, m, p)
+    corners = [phi[f[:, c]] for c in range(3)]                         # (m, k) each
+    left = phi[f].mean(1) * area[:, None]                              # (m, k)
+    ops = np.empty((D.shape[1], k, k))
+    for q in range(D.shape[1]):
+        ops[q] = left.T @ (a[0, :, q, None] * corners[0] + a[1, :, q, None] * corners[1]
+                           + a[2, :, q, None] * corners[2])
+    return ops

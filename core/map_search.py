@@ -17,13 +17,23 @@ criterion that needs no ground truth:
    is proper (no reflection), so it cannot keep a mirror-flipped map; and the nearest
    neighbours in 3-D repair the parts that an intrinsic map gets wrong between shapes of
    different proportions (cat/lion pose 05: 0.11-0.19 intrinsic, 0.020 aligned);
-3. the criterion, `spectral_residual`: the share of the energy of A's first k_search
+3. modal candidates (when the displacement magnitudes of localized vibration modes are
+   given, core.modal): each mode moves one part (a leg one way, the tail, the head), and
+   the same part of two different animals moves in the same way, in any pose: through the
+   true lion -> cat map the magnitudes of matched modes correlate at 0.92-0.94 even when
+   the two are posed differently. Through the best candidates' maps the modes of B are
+   paired one-to-one with those of A (the assignment maximising the summed correlation;
+   pairs under MODE_MATCH_MIN dropped), the paired magnitudes join WKS as descriptors, the
+   fit and ZoomOut run again at MODAL_SIZES, and the pairing is redone through the best
+   new map until it stops changing. A map that is only roughly right pairs the parts right,
+   and the paired parts then pull it right: cat-reference / lion-05 0.162 -> 0.032.
+4. the criterion, `spectral_residual`: the share of the energy of A's first k_search
    eigenfunctions, pulled back to B through the candidate's vertex map, that B's first
    k_search eigenfunctions cannot represent. A map that is smooth and onto pulls smooth
    functions back to smooth functions (residual small); flipped or torn parts pull back
-   discontinuities (residual large). On cat/lion (three poses, 24 candidates each) it
-   ranks candidates with Spearman 0.68-0.85 against the true error and picks the best one
-   in two poses of three.
+   discontinuities (residual large). On cat/lion (three poses, 24 intrinsic candidates
+   each) it ranks candidates with Spearman 0.68-0.85 against the true error and picks the
+   best one in two poses of three.
 The intrinsic alone wins where the two shapes are posed differently (the alignment is then
 a poor guess), the aligned one where they stand alike; the criterion decides per pair.
 """
@@ -44,12 +54,16 @@ SIZES = (6, 8, 10, 12, 15, 20, 25, 30)
 FAMILIES = ("wks", "hks")
 K_SEARCH = 50            # ZoomOut size of the candidates and of the criterion
 ZOOMOUT_STEP = 5
-SAMPLES_B = 2000         # B vertices the candidates are refined and judged on
-SAMPLES_A = 3000         # A vertices they may map to during the search
+SAMPLES_B = 1200         # B vertices the candidates are refined and judged on
+SAMPLES_A = 2000         # A vertices they may map to during the search
 N_ALIGNED = 3            # intrinsic candidates that also get an aligned variant
 ALIGN_KEEP = 0.6         # share of points the trimmed similarity fit keeps
 ALIGN_ROUNDS = 10
 K_ALIGNED_START = 20     # size of the functional map read from an aligned nearest-neighbour map
+MODAL_STARTS = 2         # best candidates the modal descriptors are matched through
+MODAL_ROUNDS = 2         # re-matchings of the modes through the map they gave
+MODAL_SIZES = (8, 10, 12, 15)
+MODE_MATCH_MIN = 0.5     # a mode pair is used when its magnitudes correlate at least this much
 
 
 @dataclass
@@ -142,19 +156,53 @@ def family_descriptors(basis: SpectralBasis, family: str) -> np.ndarray:
     raise ValueError(f"unknown descriptor family {family!r} (use 'wks' or 'hks')")
 
 
+def _standardized(f: np.ndarray) -> np.ndarray:
+    """Rows of f (m, n) at zero mean and unit standard deviation."""
+    f = f - f.mean(1, keepdims=True)
+    return f / np.maximum(f.std(1, keepdims=True), 1e-300)
+
+
+def matched_modes(mag_A: np.ndarray, mag_B: np.ndarray, vertex: np.ndarray, samples_B: np.ndarray,
+                  min_corr: float = MODE_MATCH_MIN) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(modes of B, modes of A, correlations): the one-to-one pairing of the displacement
+    magnitudes mag_A (m_A, n_A), mag_B (m_B, n_B) (per original vertex) that maximises the
+    summed correlation of each B mode with an A mode read through the map `vertex` (the A
+    vertex of each B vertex in samples_B), keeping pairs that correlate at least min_corr."""
+    from scipy.optimize import linear_sum_assignment
+
+    zb = _standardized(mag_B[:, samples_B])
+    za = _standardized(mag_A[:, vertex])
+    corr = zb @ za.T / zb.shape[1]
+    rb, ra = linear_sum_assignment(-corr)
+    keep = corr[rb, ra] >= min_corr
+    return rb[keep], ra[keep], corr[rb, ra][keep]
+
+
+def _on_welded(basis: SpectralBasis, f: np.ndarray) -> np.ndarray:
+    """(nw, m) the rows of f (m, n_original) at each welded vertex's first original vertex."""
+    op = basis.operator
+    rep = np.zeros(op.n_welded, np.int64)
+    rep[op.weld[::-1]] = np.arange(len(op.weld))[::-1]
+    return f[:, rep].T
+
+
 def search_map(mesh_A: Mesh, mesh_B: Mesh, basis_A: SpectralBasis, basis_B: SpectralBasis, *,
                sizes=SIZES, families=FAMILIES, k_search: int = K_SEARCH, n_aligned: int = N_ALIGNED,
                samples_A: int = SAMPLES_A, samples_B: int = SAMPLES_B, seed: int = 0,
+               modes_A: np.ndarray | None = None, modes_B: np.ndarray | None = None,
                progress=None) -> SearchResult:
     """The candidates of the module docstring and the one with the lowest residual.
     basis_A, basis_B: eigenbases of mesh_A, mesh_B with at least k_search (and
-    descriptors.DESCRIPTOR_EIGENPAIRS) functions. Maps go from B's vertices to A's."""
+    descriptors.DESCRIPTOR_EIGENPAIRS) functions; modes_A (m_A, n_A), modes_B (m_B, n_B):
+    displacement magnitudes of localized vibration modes per original vertex
+    (core.modal.mode_magnitudes), for the modal candidates (none when None). Maps go from
+    B's vertices to A's."""
     from .correspondence import sample_rows
     from .pointmap import used_vertices, vertex_mass
     from .progress import report
 
     k_search = int(min(k_search, basis_A.k, basis_B.k))
-    t = {"descriptor_fits": 0.0, "alignment": 0.0, "zoomout": 0.0}
+    t = {"descriptor_fits": 0.0, "alignment": 0.0, "zoomout": 0.0, "mode_matching": 0.0}
     phi_A, phi_B = basis_A.on_vertices(), basis_B.on_vertices()
     mass_B = vertex_mass(basis_B)
     used_A = used_vertices(mesh_A)
@@ -163,11 +211,13 @@ def search_map(mesh_A: Mesh, mesh_B: Mesh, basis_A: SpectralBasis, basis_B: Spec
     phi_Bs = phi_B[sB]
     w_B = mass_B[sB] / mass_B[sB].sum()
     cands = []
-    steps = len(families) * len(sizes) + n_aligned
+    modal = modes_A is not None and modes_B is not None
+    steps = len(families) * len(sizes) + n_aligned + (MODAL_STARTS * MODAL_ROUNDS * len(MODAL_SIZES) if modal else 0)
+    systems = {}
     for fam in families:
         t0 = time.perf_counter()
-        system = DescriptorSystem(basis_A, basis_B, family_descriptors(basis_A, fam),
-                                  family_descriptors(basis_B, fam), min(max(sizes), k_search))
+        system = systems[fam] = DescriptorSystem(basis_A, basis_B, family_descriptors(basis_A, fam),
+                                                 family_descriptors(basis_B, fam), min(max(sizes), k_search))
         t["descriptor_fits"] += time.perf_counter() - t0
         for k in sizes:
             t0 = time.perf_counter()
@@ -187,5 +237,35 @@ def search_map(mesh_A: Mesh, mesh_B: Mesh, basis_A: SpectralBasis, basis_B: Spec
         C, T, r = _zoomed(C0, phi_A, phi_Bs, w_B, k_search, cand_A, t)
         cands.append(MapCandidate(c.name + " + aligned", C, T, r, c.size, True))
         report(progress, "two shapes: map search", len(cands) / steps)
+    if modal:
+        t0 = time.perf_counter()
+        wks = systems.get("wks") or DescriptorSystem(basis_A, basis_B, family_descriptors(basis_A, "wks"),
+                                                     family_descriptors(basis_B, "wks"), max(MODAL_SIZES))
+        t["descriptor_fits"] += time.perf_counter() - t0
+        for start in sorted(cands, key=lambda c: c.residual)[:MODAL_STARTS]:
+            T, used = start.vertex, None
+            for _ in range(MODAL_ROUNDS):
+                t0 = time.perf_counter()
+                rb, ra, _ = matched_modes(modes_A, modes_B, T, sB)
+                t["mode_matching"] += time.perf_counter() - t0
+                pairs = sorted(zip(rb.tolist(), ra.tolist()))
+                if len(rb) == 0 or pairs == used:  # no modes, or the same pairs as the last round
+                    break
+                used = pairs
+                t0 = time.perf_counter()
+                system = wks.extended(_on_welded(basis_A, modes_A[ra]), _on_welded(basis_B, modes_B[rb]),
+                                      max(MODAL_SIZES))
+                t["descriptor_fits"] += time.perf_counter() - t0
+                made = []
+                for k in MODAL_SIZES:
+                    t0 = time.perf_counter()
+                    C0 = system.solve(k)
+                    t["descriptor_fits"] += time.perf_counter() - t0
+                    C, T2, r = _zoomed(C0, phi_A, phi_Bs, w_B, k_search, cand_A, t)
+                    made.append(MapCandidate(f"{len(rb)} modes + wks k={C0.shape[0]} (through {start.name})",
+                                             C, T2, r, C0.shape[0]))
+                    report(progress, "two shapes: map search", len(cands) / steps)
+                cands.extend(made)
+                T = min(made, key=lambda c: c.residual).vertex
     best = min(cands, key=lambda c: c.residual)
     return SearchResult(best, cands, sB, t)

@@ -125,14 +125,13 @@ def localize_modes(vecs: np.ndarray, mass: np.ndarray, vals: np.ndarray, max_ite
     energies u^T H u (k,)), sorted by energy."""
     n = len(mass)
     k = vecs.shape[1]
-    U = vecs.reshape(n, 3, k)
     R = np.eye(k)
     last = -np.inf
     for _ in range(max_iter):
-        V = np.einsum("iap,pq->iaq", U, R)
-        mag2 = np.einsum("iaq,iaq->iq", V, V)
+        V = vecs @ R  # (3n, k), coordinates interleaved per vertex
+        mag2 = np.sum((V * V).reshape(n, 3, k), axis=1)  # (n, k) |u_q(i)|^2
         obj = float(np.sum(mass[:, None] * mag2 ** 2))
-        G = np.einsum("iap,iaq,iq->pq", U, V, mass[:, None] * mag2)
+        G = vecs.T @ (V * np.repeat(mass[:, None] * mag2, 3, axis=0))  # sum_i m_i |u_q(i)|^2 u_p(i).u_q(i)
         Us, _, Vt = np.linalg.svd(G)
         R = Us @ Vt
         if obj - last <= tol * abs(obj):
@@ -208,6 +207,13 @@ def vibration_modes(mesh: Mesh, n_modes: int = 10, op: LaplaceOperator | None = 
     vecs = vecs * np.sign(vecs[big, np.arange(vecs.shape[1])])
     disp = vecs.T.reshape(n_modes, nw, 3)[:, op.weld, :] / op.scale
     return Modes(vals, disp, n_zero)
+
+
+def mode_magnitudes(modes: Modes) -> np.ndarray:
+    """(k, n) per-vertex displacement magnitude |u_k| of each mode (original vertices, in the
+    mesh's units per unit amplitude): a scalar function per mode, blind to the shape's
+    orientation, that marks the part the mode moves (a leg, the tail, the jaw)."""
+    return np.linalg.norm(modes.displacements, axis=2)
 
 
 def modal_collection(mesh: Mesh, n_modes: int = 10, amplitude: float = DEFAULT_AMPLITUDE, seed: int = 0,

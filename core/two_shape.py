@@ -3,12 +3,16 @@
 Default strategy "search" (core.map_search): functional maps fitted from WKS and HKS
 descriptors with Laplacian, descriptor-commutativity and orientation-preserving terms
 (core.descriptor_map), at several basis sizes, each refined by ZoomOut; the best few also
-re-aligned in 3-D by a proper similarity fitted to their own correspondences; the candidate
-whose pulled-back eigenfunctions B's basis represents best (map_search.spectral_residual,
-no ground truth) is kept, read at full resolution and deblurred (core.pointmap), optionally
-refined by RHM. Measured (benchmarks/bench_two_shape.py, score_p2p's Euclidean error):
-lion -> cat 0.0216 on pose 01 (was 0.160 with the strategy below), 0.020-0.035 on all ten
-poses; ICT neutral faces of two identities 0.011 (was 0.21).
+re-aligned in 3-D by a proper similarity fitted to their own correspondences, and refitted
+with the displacement magnitudes of N_MODES localized ARAP vibration modes of each shape
+(core.modal), paired through their maps, as extra descriptors; the candidate whose
+pulled-back eigenfunctions B's basis represents best (map_search.spectral_residual, no
+ground truth) is kept, read at full resolution and deblurred (core.pointmap), optionally
+refined by RHM. Measured (benchmarks/bench_two_shape.py --poses all --cross, score_p2p's
+Euclidean error): lion -> cat 0.0238 on pose 01 (was 0.160 with the strategy below),
+0.020-0.026 on all ten poses; posed differently (cat-reference/lion-05, cat-03/lion-07,
+cat-06/lion-09) 0.033, 0.048, 0.040, but cat-01/lion-04 fails (0.22); ICT neutral faces of
+two identities 0.0105 (was 0.21).
 
 Strategy "modal" (the earlier mode, kept for comparison): each shape becomes a collection by
 modal analysis (core.modal.modal_collection: the rest shape plus +/- a few low ARAP
@@ -42,11 +46,13 @@ from .collection import Collection
 from .errors import ShapeCollError
 from .laplacian import SpectralCache
 from .mesh import Mesh
-from .modal import DEFAULT_AMPLITUDE, modal_collection
+from .modal import DEFAULT_AMPLITUDE, modal_collection, mode_magnitudes, vibration_modes
 from .progress import report
 from .settings import MethodSettings
 
 DEFAULT_MODES = 6
+N_MODES = 12  # localized vibration modes per shape whose magnitudes the search matches (strategy "search")
+MODE_BASIS = 40  # Laplacian functions whose blended rigid motions span the modes (core.modal.vibration_modes)
 
 
 STRATEGIES = ("search", "modal")
@@ -162,7 +168,21 @@ def run_search(mesh_A: Mesh, mesh_B: Mesh, settings: MethodSettings, *, cache: S
     report(progress, "two shapes: eigenbases", 1.0)
     t["eigenbases"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    found = search_map(mesh_A, mesh_B, basis_A, basis_B, seed=settings.seed, progress=progress)
+    report(progress, "two shapes: modal analysis", 0.0)
+    modes = []
+    for i, mesh in enumerate((mesh_A, mesh_B)):
+        try:
+            modes.append(mode_magnitudes(vibration_modes(mesh, N_MODES, cache=cache, seed=settings.seed,
+                                                         basis_size=MODE_BASIS, localize=True)))
+        except ShapeCollError as exc:  # too small for the modes: the search runs without them
+            modes = [None, None]
+            report(progress, f"two shapes: no vibration modes ({exc})", 1.0)
+            break
+        report(progress, "two shapes: modal analysis", (i + 1) / 2)
+    t["modal"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    found = search_map(mesh_A, mesh_B, basis_A, basis_B, seed=settings.seed, modes_A=modes[0], modes_B=modes[1],
+                       progress=progress)
     t["search"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     report(progress, "point-to-point map", 0.0)
@@ -192,7 +212,7 @@ def run_search(mesh_A: Mesh, mesh_B: Mesh, settings: MethodSettings, *, cache: S
           "zoomout": st["zoomout"] + t["pointmap"] - t_deblur, "pointmap": t_deblur}
     if "rhm" in t:
         ct["rhm"] = t["rhm"]
-    ct["total"] = t["total"] - t["eigenbases"]
+    ct["total"] = t["total"] - t["eigenbases"] - t["modal"]
     corr = CorrespondenceResult(C, [pm], map_distortion_summary(mesh_A, mesh_B, pm), ct, (0, 0), method,
                                 found.best.size, {}, K_FINAL_ITERATIONS, 0.0, settings.refine, True)
     return TwoShapeResult(pair_match(settings, found.best), corr, (), False, True, t, "search", found)

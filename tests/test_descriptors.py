@@ -84,3 +84,21 @@ def test_similarity_alignment_ignores_wrong_pairs():
     Y[bad] = rng.normal(size=(bad.sum(), 3)) * 3
     s, R2, t = similarity_alignment(X, Y)
     assert abs(s - 2.0) < 1e-6 and np.allclose(R2, R, atol=1e-6) and np.linalg.det(R2) > 0
+
+
+def test_modes_of_a_copy_pair_up_through_the_true_map():
+    """Localized vibration modes of a shape and of its turned, shuffled copy, paired through
+    the true map by their displacement magnitudes: every mode finds its twin."""
+    from core.map_search import matched_modes
+    from core.modal import mode_magnitudes, vibration_modes
+
+    m = blob(3)
+    copy, perm = rigid_shuffled_copy(m, seed=4, scale=1.5)
+    ma = mode_magnitudes(vibration_modes(m, 6, basis_size=40, localize=True))
+    mb = mode_magnitudes(vibration_modes(copy, 6, basis_size=40, localize=True))
+    assert ma.shape == (6, m.n_vertices) and (ma >= 0).all()
+    samples = np.arange(0, copy.n_vertices, 3)
+    rb, ra, corr = matched_modes(ma, mb, perm[samples], samples)
+    assert len(rb) == 6 and corr.min() > 0.99
+    np.testing.assert_allclose(mb[rb] / np.linalg.norm(mb[rb], axis=1, keepdims=True),
+                               ma[ra][:, perm] / np.linalg.norm(ma[ra], axis=1, keepdims=True), atol=1e-3)

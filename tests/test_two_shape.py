@@ -86,12 +86,27 @@ def lion_to_cat():
 
 def test_lion_to_cat_pose_01(lion_to_cat):
     """The issue's goal: <= 0.06 by score_p2p (pyFM's automatic pipeline: 0.076; the modal
-    strategy: 0.160). Measured 0.0242 (benchmarks/bench_two_shape.py)."""
+    strategy: 0.160). Measured 0.0238 (benchmarks/bench_two_shape.py)."""
     cat, lion, gt, res = lion_to_cat
     e = _euclidean(cat, res.base_map, gt)
     print(f"two-shape lion-01 -> cat-01: score_p2p {e:.4f}, {res.search.best.name}, {res.timings_s}")
     assert res.base_map.triangles.shape == (lion.n_vertices,)
-    assert e < 0.035
+    assert e < 0.03
+    assert any("modes" in c.name for c in res.search.candidates)
+
+
+@SLOW
+def test_lion_to_cat_posed_differently():
+    """cat-reference <- lion-05 (standing vs stretched up): the modal candidates carry it
+    (intrinsic candidates alone: 0.16). Measured 0.0326."""
+    from core.two_shape import run_two_shapes
+
+    cat, _, gt = _cat_lion("reference")
+    _, lion, _ = _cat_lion("05")
+    res = run_two_shapes(cat, lion)
+    e = _euclidean(cat, res.base_map, gt)
+    print(f"two-shape lion-05 -> cat-reference: score_p2p {e:.4f}, {res.search.best.name}")
+    assert e < 0.045
 
 
 @SLOW
@@ -107,7 +122,7 @@ def test_lion_to_cat_with_the_lion_turned(lion_to_cat):
 
 @SLOW
 def test_ict_neutral_faces_of_two_identities():
-    """The issue's goal: <= 0.05 (the modal strategy: 0.21)."""
+    """The issue's goal: <= 0.05 (the modal strategy: 0.21). Measured 0.0105."""
     from ict import _shuffled, face_faces, face_vertices
     from core.two_shape import run_two_shapes
 
@@ -120,4 +135,4 @@ def test_ict_neutral_faces_of_two_identities():
     res = run_two_shapes(A, B)
     e = _euclidean(A, res.base_map, perm)
     print(f"two-shape ICT identities: score_p2p {e:.4f}, {res.search.best.name}, {res.timings_s}")
-    assert e < 0.02
+    assert e < 0.015
