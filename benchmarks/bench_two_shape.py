@@ -7,13 +7,15 @@
 - the embedded body pair's rest poses (`--bodies`, needs bpy: demo/characters.py), scored by
   dominant-bone agreement (core.rig.bone_agreement) beside the rest-pose nearest vertex;
 - `--strategy modal` runs the earlier modal-analysis strategy instead;
-- `--collection`: the collection path on cat/lion (10 poses each) for comparison.
+- `--collection`: the collection path on cat/lion (10 poses each) for comparison;
+- `--pyfm`: pyFM's automatic pipeline (evaluation.pyfm_baseline, its README quick start) on
+  the same pairs, printed beside each (needs `pyfmaps`).
 Prints score_p2p's number (mean Euclidean error / sqrt(area), ../shared/tools/score_p2p.py),
 the mean geodesic error, the shares under 0.05 / 0.1, the kept candidate and the time split.
 
 usage: OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_two_shape.py
        [--pairs cat_lion,ict] [--poses 01,reference|all] [--cross] [--bodies]
-       [--strategy search|modal] [--collection]
+       [--strategy search|modal] [--collection] [--pyfm]
 """
 import argparse
 import os
@@ -55,7 +57,13 @@ def describe(r) -> str:
 def two(name, A, B, truth, args):
     t0 = time.perf_counter()
     r = run_two_shapes(A, B, strategy=args.strategy, certify=False)
-    return show(name, A, r.base_map, truth, time.perf_counter() - t0, describe(r))
+    e = show(name, A, r.base_map, truth, time.perf_counter() - t0, describe(r))
+    if args.pyfm:
+        from evaluation.pyfm_baseline import pyfm_map
+
+        t0 = time.perf_counter()
+        show("  pyFM automatic, same pair", A, pyfm_map(A, B).pointmap, truth, time.perf_counter() - t0)
+    return e
 
 
 def bodies(args):
@@ -91,6 +99,7 @@ def main():
     ap.add_argument("--bodies", action="store_true", help="the embedded body pair's rest poses (needs bpy)")
     ap.add_argument("--strategy", default="search", choices=("search", "modal"))
     ap.add_argument("--collection", action="store_true")
+    ap.add_argument("--pyfm", action="store_true", help="pyFM's automatic pipeline on the same pairs, beside")
     args = ap.parse_args()
     pairs = args.pairs.split(",")
     d = os.path.join(DATA, "sumner_cat_lion")

@@ -26,7 +26,9 @@ criterion that needs no ground truth:
    pairs under MODE_MATCH_MIN dropped), the paired magnitudes join WKS as descriptors, the
    fit and ZoomOut run again at MODAL_SIZES, and the pairing is redone through the best
    new map until it stops changing. A map that is only roughly right pairs the parts right,
-   and the paired parts then pull it right: cat-reference / lion-05 0.162 -> 0.032.
+   and the paired parts then pull it right (with the oracle pairing, cat-reference / lion-05
+   goes from 0.16 to 0.027; paired through the candidates' maps, the pairs found are all
+   right but the fits at different sizes range 0.03-0.15, so the criterion decides).
 4. the criterion, `spectral_residual`: the share of the energy of A's first k_search
    eigenfunctions, pulled back to B through the candidate's vertex map, that B's first
    k_search eigenfunctions cannot represent. A map that is smooth and onto pulls smooth
@@ -34,6 +36,10 @@ criterion that needs no ground truth:
    discontinuities (residual large). On cat/lion (three poses, 24 intrinsic candidates
    each) it ranks candidates with Spearman 0.68-0.85 against the true error and picks the
    best one in two poses of three.
+   The N_RESCORED best by this sampled residual are then read again on every vertex of B
+   (one ZoomOut iteration at k_search) and judged by the same residual there: the sampled
+   one is noisy between close candidates (cat-reference / lion-05: rank correlation with the
+   true error -0.12 sampled, 0.16 on every vertex; the kept map 0.119 -> 0.057).
 The intrinsic alone wins where the two shapes are posed differently (the alignment is then
 a poor guess), the aligned one where they stand alike; the criterion decides per pair.
 """
@@ -64,13 +70,15 @@ MODAL_STARTS = 2         # best candidates the modal descriptors are matched thr
 MODAL_ROUNDS = 2         # re-matchings of the modes through the map they gave
 MODAL_SIZES = (8, 10, 12, 15)
 MODE_MATCH_MIN = 0.5     # a mode pair is used when its magnitudes correlate at least this much
+N_RESCORED = 6           # best candidates judged again on every vertex of B
 
 
 @dataclass
 class MapCandidate:
     """name ("wks k=10", "hks k=8 + aligned"); C (k_search, k_search) A -> B functions after
     ZoomOut; vertex (n_samples,) the A vertex of each sampled B vertex; residual: the
-    criterion (lower is better); size: the descriptor fit's basis size."""
+    criterion on the samples (lower is better); size: the descriptor fit's basis size;
+    full_residual: the criterion on every vertex of B (the rescored candidates only)."""
 
     name: str
     C: np.ndarray
@@ -78,21 +86,27 @@ class MapCandidate:
     residual: float
     size: int = 0
     aligned: bool = False
+    full_residual: float | None = None
 
     def to_json(self) -> dict:
         return {"name": self.name, "residual": float(self.residual), "size": int(self.size),
-                "aligned": bool(self.aligned)}
+                "aligned": bool(self.aligned),
+                "full_residual": None if self.full_residual is None else float(self.full_residual)}
 
 
 @dataclass
 class SearchResult:
     """best: the kept MapCandidate; candidates: all of them, in the order made; samples_B:
-    the B vertices they were judged on; timings_s: seconds of the descriptor fits, the
-    alignments and the candidates' ZoomOut."""
+    the B vertices they were judged on; C_full (k_search, k_search) and vertex_full (n_B,):
+    the kept candidate's functional map and vertex map re-read on every vertex of B;
+    timings_s: seconds of the descriptor fits, the alignments, the candidates' ZoomOut and
+    the full-resolution rescoring."""
 
     best: MapCandidate
     candidates: list
     samples_B: np.ndarray
+    C_full: np.ndarray | None = None
+    vertex_full: np.ndarray | None = None
     timings_s: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
@@ -190,8 +204,9 @@ def search_map(mesh_A: Mesh, mesh_B: Mesh, basis_A: SpectralBasis, basis_B: Spec
                sizes=SIZES, families=FAMILIES, k_search: int = K_SEARCH, n_aligned: int = N_ALIGNED,
                samples_A: int = SAMPLES_A, samples_B: int = SAMPLES_B, seed: int = 0,
                modes_A: np.ndarray | None = None, modes_B: np.ndarray | None = None,
-               progress=None) -> SearchResult:
-    """The candidates of the module docstring and the one with the lowest residual.
+               n_rescored: int = N_RESCORED, progress=None) -> SearchResult:
+    """The candidates of the module docstring and the one kept: of the n_rescored with the
+    lowest sampled residual, the one with the lowest residual on every vertex of B.
     basis_A, basis_B: eigenbases of mesh_A, mesh_B with at least k_search (and
     descriptors.DESCRIPTOR_EIGENPAIRS) functions; modes_A (m_A, n_A), modes_B (m_B, n_B):
     displacement magnitudes of localized vibration modes per original vertex
@@ -202,7 +217,7 @@ def search_map(mesh_A: Mesh, mesh_B: Mesh, basis_A: SpectralBasis, basis_B: Spec
     from .progress import report
 
     k_search = int(min(k_search, basis_A.k, basis_B.k))
-    t = {"descriptor_fits": 0.0, "alignment": 0.0, "zoomout": 0.0, "mode_matching": 0.0}
+    t = {"descriptor_fits": 0.0, "alignment": 0.0, "zoomout": 0.0, "mode_matching": 0.0, "rescoring": 0.0}
     phi_A, phi_B = basis_A.on_vertices(), basis_B.on_vertices()
     mass_B = vertex_mass(basis_B)
     used_A = used_vertices(mesh_A)
@@ -212,7 +227,7 @@ def search_map(mesh_A: Mesh, mesh_B: Mesh, basis_A: SpectralBasis, basis_B: Spec
     w_B = mass_B[sB] / mass_B[sB].sum()
     cands = []
     modal = modes_A is not None and modes_B is not None
-    steps = len(families) * len(sizes) + n_aligned + (MODAL_STARTS * MODAL_ROUNDS * len(MODAL_SIZES) if modal else 0)
+    steps = len(families) * len(sizes) + n_aligned + (MODAL_STARTS * MODAL_ROUNDS * len(MODAL_SIZES) if modal else 0) + 1
     systems = {}
     for fam in families:
         t0 = time.perf_counter()
@@ -267,5 +282,17 @@ def search_map(mesh_A: Mesh, mesh_B: Mesh, basis_A: SpectralBasis, basis_B: Spec
                     report(progress, "two shapes: map search", len(cands) / steps)
                 cands.extend(made)
                 T = min(made, key=lambda c: c.residual).vertex
-    best = min(cands, key=lambda c: c.residual)
-    return SearchResult(best, cands, sB, t)
+    t0 = time.perf_counter()
+    full = {}
+    phi_Ak, phi_Bk = phi_A[:, :k_search], phi_B[:, :k_search]
+    for c in sorted(cands, key=lambda c: c.residual)[:max(int(n_rescored), 1)]:
+        C = c.C  # one ZoomOut iteration at k_search on every vertex of B, then the criterion there
+        T = intermap.pointwise_map(C, phi_Ak, phi_Bk, candidates_A=used_A)
+        C = phi_Bk.T @ (mass_B[:, None] * phi_Ak[T])
+        T = intermap.pointwise_map(C, phi_Ak, phi_Bk, candidates_A=used_A)
+        c.full_residual = spectral_residual(phi_Ak[T], phi_Bk, mass_B)
+        full[id(c)] = (phi_Bk.T @ (mass_B[:, None] * phi_Ak[T]), T)
+        report(progress, "two shapes: map search", 1.0)
+    t["rescoring"] = time.perf_counter() - t0
+    best = min((c for c in cands if c.full_residual is not None), key=lambda c: c.full_residual)
+    return SearchResult(best, cands, sB, *full[id(best)], t)

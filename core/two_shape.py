@@ -7,11 +7,11 @@ re-aligned in 3-D by a proper similarity fitted to their own correspondences, an
 with the displacement magnitudes of N_MODES localized ARAP vibration modes of each shape
 (core.modal), paired through their maps, as extra descriptors; the candidate whose
 pulled-back eigenfunctions B's basis represents best (map_search.spectral_residual, no
-ground truth) is kept, read at full resolution and deblurred (core.pointmap), optionally
+ground truth; the best six by the sampled residual judged again on every vertex of B) is kept, read at full resolution and deblurred (core.pointmap), optionally
 refined by RHM. Measured (benchmarks/bench_two_shape.py --poses all --cross, score_p2p's
-Euclidean error): lion -> cat 0.0238 on pose 01 (was 0.160 with the strategy below),
+Euclidean error): lion -> cat 0.0224 on pose 01 (was 0.160 with the strategy below),
 0.020-0.026 on all ten poses; posed differently (cat-reference/lion-05, cat-03/lion-07,
-cat-06/lion-09) 0.033, 0.048, 0.040, but cat-01/lion-04 fails (0.22); ICT neutral faces of
+cat-06/lion-09) 0.054, 0.050, 0.038, but cat-01/lion-04 fails (0.23); ICT neutral faces of
 two identities 0.0105 (was 0.21).
 
 Strategy "modal" (the earlier mode, kept for comparison): each shape becomes a collection by
@@ -56,7 +56,7 @@ MODE_BASIS = 40  # Laplacian functions whose blended rigid motions span the mode
 
 
 STRATEGIES = ("search", "modal")
-K_FINAL_ITERATIONS = 2  # full-resolution ZoomOut iterations at the final size after the search
+K_FINAL_ITERATIONS = 2  # full-resolution ZoomOut iterations of the kept map (core.map_search's rescoring)
 
 
 @dataclass
@@ -186,13 +186,12 @@ def run_search(mesh_A: Mesh, mesh_B: Mesh, settings: MethodSettings, *, cache: S
     t["search"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     report(progress, "point-to-point map", 0.0)
-    k = int(min(k1, found.best.C.shape[0]))
+    k = int(min(k1, found.C_full.shape[0]))
     phi_A, phi_B = basis_A.on_vertices()[:, :k], basis_B.on_vertices()[:, :k]
-    mass_B = vertex_mass(basis_B)
-    cand = used_vertices(mesh_A)
-    C = found.best.C[:k, :k]
-    for _ in range(K_FINAL_ITERATIONS):  # ZoomOut at the final size on every vertex of B
-        T = intermap.pointwise_map(C, phi_A, phi_B, candidates_A=cand)
+    C = found.C_full[:k, :k]  # re-read on every vertex of B by the search (two ZoomOut iterations)
+    if k < found.C_full.shape[0]:  # a smaller k1: one more iteration at that size
+        mass_B = vertex_mass(basis_B)
+        T = intermap.pointwise_map(C, phi_A, phi_B, candidates_A=used_vertices(mesh_A))
         C = phi_B.T @ (mass_B[:, None] * phi_A[T])
     t1 = time.perf_counter()
     if method == "nearest":
