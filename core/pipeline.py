@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 from .collection import Collection, check_basis_size
 from .correspondence import CorrespondenceResult, correspond
 from .laplacian import SpectralCache
-from .matching import MatchResult, match_collections
+from .matching import MatchResult
 from .mesh import Mesh
 from .pointmap import PointMap
+from .proxy import match_with_proxies
 from .rig_pose_pairs import RigPosePairsResult, run_rig_pose_pairs
 from .settings import MethodSettings
 from .two_shape import TwoShapeResult, run_two_shapes
@@ -128,7 +129,8 @@ def _prepared(settings: MethodSettings | None, cache: SpectralCache | None, shap
 def run_pipeline(A: Collection, B: Collection, settings: MethodSettings | None = None, *,
                  cache: SpectralCache | None = None, progress=None, pairs: str = "base",
                  method: str = "deblurred", rig=None) -> PipelineResult:
-    """Collection mode: match_collections(A, B) then correspond(...) with the same settings
+    """Collection mode: match_collections(A, B) (on decimated proxies of collections above
+    core.proxy.PROXY_ABOVE vertices: core.proxy.match_with_proxies) then correspond(...) with the same settings
     and cache (settings.refine == "rhm" adds Reversible Harmonic Maps); rig: the
     core.rig.RigFunctions of A and B when their bones correspond (None: geometry and motion
     only), passed to correspond as the dense map's guide. settings are
@@ -137,7 +139,7 @@ def run_pipeline(A: Collection, B: Collection, settings: MethodSettings | None =
     settings, cache = _prepared(settings, cache, A.shapes + B.shapes)
     t0, e0 = time.perf_counter(), _eigenbasis_seconds(cache)
     with captured_warnings() as caught:
-        match = match_collections(A, B, settings, cache=cache, progress=progress)
+        match = match_with_proxies(A, B, settings, cache=cache, progress=progress)
         corr = correspond(A, B, match, settings, cache=cache, progress=progress, pairs=pairs, method=method,
                           rig=rig)
     t = stage_times(match, corr, _eigenbasis_seconds(cache) - e0)

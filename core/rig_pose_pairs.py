@@ -103,7 +103,7 @@ def run_rig_pose_pairs(A: Collection, B: Collection, settings: MethodSettings | 
     docstring). rig: core.rig.RigFunctions (skin weights of corresponding bones) for the
     guided map, or None. Raises ShapeCollError when the sizes differ or there are fewer than
     2 generated poses."""
-    from .matching import match_collections
+    from .proxy import match_with_proxies
 
     if len(A) != len(B):
         raise ShapeCollError(f"{A.name} / {B.name}: rig poses must come in the same number on both sides "
@@ -114,7 +114,7 @@ def run_rig_pose_pairs(A: Collection, B: Collection, settings: MethodSettings | 
     cache = cache or SpectralCache(settings.laplacian)
     t = {}
     t0 = time.perf_counter()
-    match = match_collections(A, B, settings, cache=cache, progress=progress, initial_base=(0, 0), certify=False,
+    match = match_with_proxies(A, B, settings, cache=cache, progress=progress, initial_base=(0, 0), certify=False,
                               reselect=False)
     match.timings_s.setdefault("certificate", 0.0)  # not solved (module docstring)
     identity = is_identity(match.matches)

@@ -1,0 +1,146 @@
+"""Matching large collections on decimated proxies (issue 16: speed at game-character scale).
+
+The matching (core.matching) needs a Laplace operator of every shape of both collections and
+an eigenbasis per base pair it tries; at 30K vertices (Mixamo robots, point-cloud operators)
+that is most of the run (X Bot -> Y Bot, 12 frames: 24 operators of ~1.1 s and 7 eigenbases of
+~1.6 s of CPU, against ~0.2 s and ~0.3 s at 6K). Which pose matches which is a question about
+the low frequencies, and a proxy of 6K vertices has the same ones. So, when a collection's
+first shape has more than PROXY_ABOVE welded vertices, `match_with_proxies`
+
+1. decimates that shape's welded mesh to PROXY_VERTICES vertices (core.resampling.decimated:
+   the kept vertices are a subset of the original ones) and gives every shape of the
+   collection the same proxy (the shapes share shape 0's faces, identity intra-maps);
+2. matches the proxies (core.matching.match_collections, same settings and cache);
+3. lifts the shape differences w.r.t. the final base pair to the full meshes: the full base
+   shape's eigenbasis Phi (k1 functions) and, with G = Psi^T S_p Phi[proxy vertices] the
+   (k1, k1) map from full-basis to proxy-basis coefficients, area V = G^T V_p G, extrinsic
+   E = G^T E_p G, conformal R = D^+ G^T D_p R_p G (the base shape's own differences exact).
+   The dense map (core.correspondence) then runs on the full meshes from these bases.
+
+Collections whose shapes do not share the first shape's faces, or that are small, are
+matched as they are. MatchResult.timings_s: shape_differences includes the decimation and
+the lift (with their Laplacians / eigenbases in laplacians / eigenbases; "proxy": the
+decimation's seconds, a part of shape_differences, not in total); notes say the proxies' sizes.
+"""
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .collection import Collection
+from .functional_maps import welded_vertex_map
+from .laplacian import SpectralCache, weld_mesh
+from .mesh import Mesh
+from .resampling import decimated
+from .settings import MethodSettings
+from .shape_difference import ShapeDifferences, inverse_eigenvalues
+
+PROXY_VERTICES = 6000  # welded vertices of a matching proxy
+PROXY_ABOVE = 12000  # proxies for collections whose first shape has more welded vertices
+
+
+@dataclass
+class CollectionProxy:
+    """collection: the proxy shapes (one per shape of the original, same order, shared
+    faces); vertices (n_proxy,): the original vertex of every proxy vertex (the same index
+    on every shape of the original collection)."""
+
+    collection: Collection
+    vertices: np.ndarray
+
+
+def shares_first_faces(col: Collection) -> bool:
+    """True when every shape of `col` has shape 0's vertex count and faces (identity intra-maps)."""
+    s0 = col.shapes[0]
+    for s, m in zip(col.shapes, col.intra_maps):
+        if m is not None and not np.array_equal(m, np.arange(len(m))):
+            return False
+        if s.n_vertices != s0.n_vertices or not np.array_equal(s.faces, s0.faces):
+            return False
+    return True
+
+
+def collection_proxy(col: Collection, n_vertices: int = PROXY_VERTICES,
+                     above: int = PROXY_ABOVE) -> CollectionProxy | None:
+    """The decimated proxy of `col` (module docstring), or None when its first shape has at most
+    `above` welded vertices or its shapes do not share the first one's faces."""
+    if not shares_first_faces(col):
+        return None
+    w = weld_mesh(col.shapes[0])
+    if len(w.vertices) <= max(above, n_vertices):
+        return None
+    n = len(w.weld)
+    rep = np.full(len(w.vertices), -1, np.int64)
+    rep[w.weld[::-1]] = np.arange(n)[::-1]  # first original vertex of every welded vertex
+    rs = decimated(w.vertices, w.faces, n_vertices)
+    op = rs.operator.tocsr()
+    kept = rep[op.indices[op.indptr[:-1]]]  # decimation keeps a subset: one old vertex per row
+    shapes = [Mesh(s.vertices[kept], rs.faces, name=f"{s.name} (proxy)") for s in col.shapes]
+    return CollectionProxy(Collection(shapes, [], name=col.name), kept)
+
+
+def lifted_differences(col: Collection, proxy: CollectionProxy, d: ShapeDifferences, cache: SpectralCache,
+                       ) -> ShapeDifferences:
+    """The proxy's shape differences `d` w.r.t. its base shape, in the eigenbasis of the full
+    base shape of `col` (module docstring, step 3)."""
+    k = d.basis.k
+    basis = cache.basis(col.shapes[d.base], k)
+    op_p = d.basis.operator
+    sel = welded_vertex_map(op_p, basis.operator, proxy.vertices)  # full welded vertex per proxy welded vertex
+    G = d.basis.eigenvectors.T @ (op_p.mass[:, None] * basis.eigenvectors[sel])  # full -> proxy coefficients
+    dinv = inverse_eigenvalues(basis)
+    lam_p = np.asarray(d.basis.eigenvalues, float)
+    area, conformal = [], []
+    for i in range(len(col)):
+        if i == d.base:
+            area.append(np.eye(k))
+            conformal.append(np.diag((dinv > 0).astype(float)))
+            continue
+        V = G.T @ d.area[i] @ G
+        area.append(0.5 * (V + V.T))
+        conformal.append(dinv[:, None] * (G.T @ (lam_p[:, None] * d.conformal[i]) @ G))
+    extrinsic = None
+    if d.extrinsic is not None:
+        extrinsic = [G.T @ E @ G for E in d.extrinsic]
+    return ShapeDifferences(d.base, basis, area, conformal, extrinsic)
+
+
+def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | None = None, *,
+                       cache: SpectralCache | None = None, progress=None, **kwargs):
+    """core.matching.match_collections(A, B, ...) on the proxies of the large collections,
+    its shape differences lifted to the full meshes (module docstring); the plain matching
+    when neither collection needs a proxy. kwargs go to match_collections."""
+    from .matching import match_collections
+
+    settings = settings or MethodSettings()
+    cache = cache or SpectralCache(settings.laplacian)
+    t0 = time.perf_counter()
+    pa, pb = (collection_proxy(c, PROXY_VERTICES, PROXY_ABOVE) for c in (A, B))
+    if pa is None and pb is None:
+        return match_collections(A, B, settings, cache=cache, progress=progress, **kwargs)
+    t_proxy = time.perf_counter() - t0
+    m = match_collections(pa.collection if pa else A, pb.collection if pb else B, settings, cache=cache,
+                          progress=progress, **kwargs)
+    stats0 = dict(cache.stats)
+    t0 = time.perf_counter()
+    out = copy.copy(m)
+    if pa is not None:
+        out.differences_a = lifted_differences(A, pa, m.differences_a, cache)
+    if pb is not None:
+        out.differences_b = lifted_differences(B, pb, m.differences_b, cache)
+    t_lift = time.perf_counter() - t0
+    t = dict(m.timings_s)
+    t["shape_differences"] += t_proxy + t_lift
+    t["total"] += t_proxy + t_lift
+    t["laplacians"] = t.get("laplacians", 0.0) + cache.stats["laplacian_s"] - stats0["laplacian_s"]
+    t["eigenbases"] = t.get("eigenbases", 0.0) + cache.stats["eigenbasis_s"] - stats0["eigenbasis_s"]
+    t["proxy"] = t_proxy
+    out.timings_s = t
+    sizes = ", ".join(f"{col.name} {col.shapes[0].n_vertices} -> {p.collection.shapes[0].n_vertices}"
+                      for col, p in ((A, pa), (B, pb)) if p is not None)
+    out.notes = list(m.notes) + [f"matched on decimated proxies ({sizes} vertices, core.proxy); "
+                                 "the dense map is built on the full meshes"]
+    return out
