@@ -205,6 +205,7 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
     """(C (k1, k1), base PointMap, timings) of the guided map (core.guided_map) between the
     base shapes of `match` with `guides` (core.guides.Guides, weighted), B's poses aligned
     to A's through ZoomOut's last map (core.pose_alignment), mirrored pieces re-mapped."""
+    from . import bone_warp
     from . import guided_map as gm
     from . import pose_alignment as pa
     from .motion import frames_used
@@ -249,6 +250,9 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
         first = phiA.shape[1]  # the guides' first column
         guard = None if rig is None else slice(first + rig[0], first + rig[1])
         tri, bc = gm.guided_pointmap(mA, mB, eA, eB, stack_A, seed=settings.seed, guard=guard)
+        if guard is not None and bone_warp.WARP_ROUNDS > 0:
+            tri, bc = bone_warp.bone_warped_map(A, B, use, (ia, ib), tri, bc, stack_A, massB, eA[:, guard],
+                                                eB[:, guard])
         stack_B = pa.aligned_stack(A, B, use, (ia, ib), np.arange(mB.n_vertices), (tri, bc), massB)
         tri, bc, _ = pa.fix_mirrored_pieces(mA, mB, tri, bc, stack_A, stack_B)
     t["pointmap"] = time.perf_counter() - t0

@@ -86,7 +86,8 @@ def test_bodies_result_stored(bodies):
 
 def test_bodies_dense_map_is_semantically_right(bodies):
     """Most target vertices land on the source's same dominant bone (same bone names on both
-    rigs): 0.772 measured 2026-12-16 with the motion-guided map (core.guided_map; 0.695 with
+    rigs): 0.944 measured 2026-12-16 with the rig (core.bone_warp; 0.925 without it, 0.810
+    --no-rig), 0.772 earlier with the motion-guided map (core.guided_map; 0.695 with
     the analogy map, 0.405 before ZoomOut read the map the standard way; an extrinsic
     nearest neighbour of the two rest poses gets 0.66)."""
     bpy.ops.wm.open_mainfile(filepath=bodies["path"])
@@ -95,7 +96,34 @@ def test_bodies_dense_map_is_semantically_right(bodies):
     assert pm is not None, "this core has no correspondence stage"
     agree = bone_agreement(store.load_sample(sc, "source"), store.load_sample(sc, "target"), pm)
     print(f"bodies (collection path): dominant-bone agreement {agree:.3f}")
-    assert agree > 0.74
+    assert agree > 0.90
+
+
+def test_bodies_texture_survives_the_map(bodies):
+    """The source's UVs carried onto HeavyBody through the stored map (rig used) stay a
+    texture: few target triangles collapse or flip, low stretch. Measured 2026-12-16 with
+    core.bone_warp: collapsed 0.3 %, flipped 2.3 %, UV stretch median 1.17, L2 4.3 (before it:
+    4.3 %, 7.1 %, 1.47, 10.7: the torso collapsed into a few big patches; the source's own
+    UVs: median 1.02)."""
+    from shapecoll_addon.core.mesh import Mesh
+    from shapecoll_addon.core.metrics import fold_shares, uv_stretch
+    from shapecoll_addon.core.uv_transfer import transfer_corner_uvs
+
+    bpy.ops.wm.open_mainfile(filepath=bodies["path"])
+    sc = bpy.context.scene
+    report, pm = store.load_result(sc)
+    sa, sb = store.load_sample(sc, "source"), store.load_sample(sc, "target")
+    assert report["used_rig"] and sa.uvs is not None
+    mA = Mesh(sa.positions[pm["source_shape"]].astype(float), sa.faces, name="SlimBody")
+    mB = Mesh(sb.positions[pm["target_shape"]].astype(float), sb.faces, name="HeavyBody")
+    fs = fold_shares(mA, mB, pm["triangles"], pm["barycentric"])
+    uv = transfer_corner_uvs(sa.faces, sa.uvs.astype(float), pm["triangles"], pm["barycentric"], sb.faces,
+                             source_vertices=mA.vertices).corner_uvs
+    st = uv_stretch(mB.vertices, sb.faces, uv)
+    print(f"bodies texture: collapsed {fs['collapsed']:.4f} flipped {fs['flipped']:.4f} "
+          f"stretch median {st['median']:.3f} L2 {st['l2']:.2f}")
+    assert fs["collapsed"] < 0.01 and fs["flipped"] < 0.035
+    assert st["median"] < 1.22 and st["l2"] < 5.5
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,110 @@
+"""The rig-guided map made smooth inside each bone's region (no bpy).
+
+With the rig's skin weights in the joint space (core.guided_map), each target vertex is read
+to the source point whose weights are nearest its own. Where a bone's weight is about 1 over a
+whole region, the weights say nothing about where in the region a point belongs, and where the
+two rigs give a bone regions of different relative size (the embedded bodies: HeavyBody's
+"spine" covers 24 % of its surface, SlimBody's a band of 3.4 %), the target's region piles up
+at the rim of the source's: the texture collapses into a few big patches (4.3 % of the
+triangles collapsed, UV stretch L2 10.7, median 1.47, against 0.8 % / 10.0 / 1.27 rig off).
+
+`bone_warped_map` replaces each mapped point by a bone's affine motion of its vertex (in A's
+stacked space, core.pose_alignment: the matched poses side by side, B's poses moved onto A's):
+for each pose and each bone j, the affine map T_j that best carries the B vertices whose
+dominant bone is j onto their current images (weighted least squares, pulled towards the
+pose's global affine fit by WARP_RIDGE), applied to those vertices; then each warped point is
+projected onto A's surface in the stacked space extended by the rig's weights (weighing
+RIG_PULL times the stacked positions' RMS, so the point stays on its bone's region), and the
+whole repeated WARP_ROUNDS times (the fit of the next round sees images spread over the
+source's region and squeezes the region into it evenly). Used when the rig guides the map
+(core.correspondence.guided_base_map). Measured (/work/tmp/densemap/core_run.py; bone
+agreement, collapsed / flipped share of B's triangles (core.metrics.fold_shares), UV
+stretch L2 / median (core.metrics.uv_stretch; the source's own UVs in brackets)), before ->
+after: embedded bodies 0.925, 4.3 % / 7.1 %, 10.7 / 1.47 -> 0.944, 0.3 % / 2.3 %, 4.3 / 1.17
+(1.04 / 1.02); X Bot -> Y Bot 0.997, 16.8 % / 15.4 %, 9.0 / 3.22 -> 0.996, 2.4 % / 8.6 %,
+10.3 / 4.28 (4.8 / 3.96); Soldier -> Michelle 0.954, 55 % / 18 %, 21.8 / 3.50 -> 0.958,
+22 % / 34 %, 15.6 / 2.58 (1.5 / 0.97; Michelle's hair, 56 % of her triangles on the head
+bone, has no counterpart on Soldier's helmet: most of what is left is there). On the bodies:
+RIG_PULL 0.1 / 0.3 gave 0.865 / 0.964 (collapsed 0.2 % / 1.1 %), WARP_RIDGE 0.01 / 1 gave
+0.972 / 0.853 (0.8 % / 2.0 %), 1 / 5 rounds 0.930 / 0.948 (1.3 % / 0.4 %).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+WARP_ROUNDS = 3
+WARP_RIDGE = 0.1  # pull of each bone's affine map towards the pose's global one (relative)
+RIG_PULL = 0.2  # weight of the rig's weights in the projection space (relative RMS)
+
+
+def _affine_fit(X1: np.ndarray, Y: np.ndarray, w: np.ndarray, prior: np.ndarray | None, ridge: float) -> np.ndarray:
+    """(4, 3) T minimising sum_i w_i |X1_i T - Y_i|^2 + ridge-weighted |T - prior| (X1 (n, 4)
+    homogeneous points); a small isotropic ridge keeps a flat or tiny region well posed."""
+    M = (X1 * w[:, None]).T @ X1
+    r = (X1 * w[:, None]).T @ Y
+    if prior is None:
+        reg = 1e-9 * max(np.trace(M), 1e-300) * np.eye(4)
+        return np.linalg.solve(M + reg, r)
+    reg = ridge * M + 1e-3 * max(np.trace(M), 1e-300) / 4 * np.eye(4)
+    return np.linalg.solve(M + reg, r + reg @ prior)
+
+
+def bone_affine_points(stack_B: np.ndarray, images: np.ndarray, dominant_B: np.ndarray, mass_B: np.ndarray,
+                       ridge: float | None = None) -> np.ndarray:
+    """(n_B, 3q): every B vertex moved by its dominant bone's affine map, pose by pose.
+
+    stack_B (n_B, 3q): B's vertices in A's stacked space; images (n_B, 3q): their current
+    images on A there; dominant_B (n_B,): each vertex's dominant bone (-1: none, the vertex
+    keeps its image); mass_B (n_B,): vertex areas (the fit's weights); ridge None: WARP_RIDGE."""
+    ridge = WARP_RIDGE if ridge is None else ridge
+    n, q3 = stack_B.shape
+    out = np.array(images, float)
+    bones = [np.flatnonzero(dominant_B == j) for j in np.unique(dominant_B[dominant_B >= 0])]
+    w = np.asarray(mass_B, float)
+    for p in range(q3 // 3):
+        sl = slice(3 * p, 3 * p + 3)
+        X1 = np.column_stack([stack_B[:, sl], np.ones(n)])
+        G = _affine_fit(X1, images[:, sl], w, None, 0.0)
+        for v in bones:
+            T = _affine_fit(X1[v], images[v, sl], w[v], G, ridge)
+            if np.linalg.det(T[:3]) <= 0:
+                continue  # a mirroring fit would flip the bone's texture: its images stay
+            out[v, sl] = X1[v] @ T
+    return out
+
+
+def bone_warped_map(A, B, pairs, base_pair, triangles: np.ndarray, barycentric: np.ndarray, stack_A: np.ndarray,
+                    mass_B: np.ndarray, rig_A: np.ndarray, rig_B: np.ndarray, rounds: int | None = None,
+                    pull: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(triangles (n_B,) into A's base faces, barycentric (n_B, 3)): the map B -> A of the
+    base pair after `rounds` of bone_affine_points and projection (module docstring).
+
+    A, B: the collections; pairs: the matched pairs [(a, b)] whose poses are stacked (the
+    columns of stack_A (n_A, 3 len(pairs)), core.pose_alignment.stacked_positions);
+    rig_A (n_A, m), rig_B (n_B, m): the corresponding bones' weights at the base shapes'
+    vertices (any common scale); mass_B (n_B,) vertex areas of B's base shape; rounds, pull
+    None: WARP_ROUNDS, RIG_PULL."""
+    rounds = WARP_ROUNDS if rounds is None else rounds
+    pull = RIG_PULL if pull is None else pull
+    from .guided_map import SurfaceGraph, project_near, walk_to_nearest
+    from .pose_alignment import aligned_stack
+
+    ia, ib = (int(x) for x in base_pair)
+    mA = A.shapes[ia]
+    tri, bary = np.asarray(triangles, np.int64), np.asarray(barycentric, float)
+    g = SurfaceGraph(mA)
+    sw = stack_A[g.rep]
+    has = rig_B.max(axis=1) > 0
+    dominant = np.where(has, np.argmax(rig_B, axis=1), -1)
+    rms = lambda x: float(np.sqrt(np.mean(np.sum(x * x, axis=1))))  # noqa: E731
+    scale = pull * rms(sw) / max(rms(rig_B), 1e-300)
+    space_A = np.concatenate([sw, scale * rig_A[g.rep]], axis=1)
+    weld_of = g.weld
+    for _ in range(rounds):
+        stack_B = aligned_stack(A, B, pairs, (ia, ib), np.arange(len(tri)), (tri, bary), mass_B)
+        images = np.einsum("nk,nkd->nd", bary, stack_A[mA.faces[tri]])
+        X = np.concatenate([bone_affine_points(stack_B, images, dominant, mass_B), scale * rig_B], axis=1)
+        start = weld_of[mA.faces[tri, np.argmax(bary, axis=1)]]
+        face, bary = project_near(g, space_A, X, walk_to_nearest(g, space_A, X, start))
+        tri = g.original_face[face]
+    return tri, bary
