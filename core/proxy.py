@@ -39,7 +39,8 @@ from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, inverse_eigenvalues
 
 PROXY_VERTICES = 6000  # welded vertices of a matching proxy
-PROXY_ABOVE = 12000  # proxies for collections whose first shape has more welded vertices
+PROXY_ABOVE = 20000  # proxies for collections whose first shape has more welded vertices (Michelle, 16K:
+# proxies lost 0.06 bone agreement on Soldier -> Michelle, 6/12 matched either way; X / Y Bot: 25K / 28K)
 
 
 @dataclass
