@@ -47,6 +47,7 @@ ZOOMOUT_STEP = 5
 DENOISE_ROUNDS = 0  # with core.intermap.pointwise_map's query the denoising rounds hurt (cat/lion 0.0229 with 0,
 # 0.0250 with 10; ICT 0.0096 / 0.0107): the default map deblurs ZoomOut's C directly (core.pointmap.denoised_map)
 SAMPLES = 6000  # target vertices used by ICP and the denoising rounds (3000 lost 0.006 on the ICT faces)
+CHECK_ROUNDS = (False, True)
 ZOOMOUT_SAMPLES = 10000  # target vertices ZoomOut fits C on (ICT, 9409: all; 6000 of them lost 0.0001-0.0013)
 
 
@@ -62,7 +63,9 @@ class CorrespondenceResult:
     base_pair (a, b); method; solve_size: basis size the analogy system was solved at;
     constant_fidelity {size: cos^2}; icp_iterations, icp_change; refine (None or "rhm");
     used_rig: whether skin weights guided the map; guides: the guide blocks used ("motion",
-    "rig"; empty: the analogy map); guide_weights: {block: its weight in the joint space}."""
+    "rig"; empty: the analogy map); guide_weights: {block: its weight in the joint space};
+    guide_pairs: the matched pairs that guided it (those the map confirms:
+    core.pose_alignment.consistent_pairs)."""
 
     C: np.ndarray
     maps: list[PointMap]
@@ -79,6 +82,7 @@ class CorrespondenceResult:
     used_rig: bool = False
     guides: list = field(default_factory=list)
     guide_weights: dict = field(default_factory=dict)
+    guide_pairs: list = field(default_factory=list)
 
     @property
     def base_map(self) -> PointMap:
@@ -93,6 +97,7 @@ class CorrespondenceResult:
             "distortion": self.distortion, "timings_s": {k: float(v) for k, v in self.timings_s.items()},
             "maps": [[int(m.source_index), int(m.target_index)] for m in self.maps],
             "used_rig": bool(self.used_rig), "guides": list(self.guides), "guide_weights": {k: float(v) for k, v in self.guide_weights.items()},
+            "guide_pairs": [[int(a), int(b)] for a, b in self.guide_pairs],
         }
 
 
@@ -201,10 +206,11 @@ def base_intermap(match, settings: MethodSettings, mesh_A: Mesh, regularizer: bo
 
 
 def guided_base_map(A: Collection, B: Collection, match, settings: MethodSettings, guides, method: str,
-                    progress=None) -> tuple[np.ndarray, PointMap, dict]:
+                    progress=None, pairs=None) -> tuple[np.ndarray, PointMap, dict]:
     """(C (k1, k1), base PointMap, timings) of the guided map (core.guided_map) between the
-    base shapes of `match` with `guides` (core.guides.Guides, weighted), B's poses aligned
-    to A's through ZoomOut's last map (core.pose_alignment), mirrored pieces re-mapped."""
+    base shapes of `match` with `guides` (core.guides.Guides, weighted), B's poses of the
+    matched `pairs` (None: all of match.matches) aligned to A's through ZoomOut's last map
+    (core.pose_alignment), mirrored pieces re-mapped."""
     from . import bone_warp
     from . import guided_map as gm
     from . import pose_alignment as pa
@@ -233,7 +239,8 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
     report(progress, "inter-map", 1.0)
     t0 = time.perf_counter()
     report(progress, "point-to-point map", 0.0)
-    use = [match.matches[i] for i in frames_used(len(match.matches))]
+    pairs = list(match.matches) if pairs is None else list(pairs)
+    use = [pairs[i] for i in frames_used(len(pairs))]
     stack_A = pa.stacked_positions(A, [a for a, _ in use], ia)
     stack_B = pa.aligned_stack(A, B, use, (ia, ib), sub, vertices_as_points(T, mA.faces, mA.n_vertices),
                                massB[sub])
@@ -298,11 +305,30 @@ def correspond(A: Collection, B: Collection, match, settings: MethodSettings | N
 
         t0 = time.perf_counter()
         da, db = match.differences_a, match.differences_b
-        g = correspondence_guides(A, B, match.matches, (ia, ib), vertex_mass(da.basis), rig,
-                                  weights=block_weights(da.basis.eigenvalues, db.basis.eigenvalues))
+        weights = block_weights(da.basis.eigenvalues, db.basis.eigenvalues)
+        guide_pairs = [tuple(int(x) for x in p) for p in match.matches]
+        g = correspondence_guides(A, B, guide_pairs, (ia, ib), vertex_mass(da.basis), rig, weights=weights)
         t_guides = time.perf_counter() - t0
     if g is not None:
-        C, pm, timings = guided_base_map(A, B, match, settings, g, method, progress)
+        from .pose_alignment import consistent_pairs
+
+        C, pm, timings = guided_base_map(A, B, match, settings, g, method, progress, guide_pairs)
+        # the pairs the map confirms guide it (a wrongly matched pair's motion and pose mislead it)
+        for repair in CHECK_ROUNDS:
+            t0 = time.perf_counter()
+            rows = sample_rows(mB.n_vertices, settings.seed)
+            kept = consistent_pairs(A, B, guide_pairs, (ia, ib), rows, (pm.triangles[rows], pm.barycentric[rows]),
+                                    repair=repair)
+            g2 = None
+            if kept != guide_pairs:
+                g2 = correspondence_guides(A, B, kept, (ia, ib), vertex_mass(match.differences_a.basis), rig,
+                                           weights=weights)
+            t_guides += time.perf_counter() - t0
+            if g2 is None:
+                break
+            g, guide_pairs = g2, kept
+            C, pm, again = guided_base_map(A, B, match, settings, g, method, progress, kept)
+            timings = {k: timings.get(k, 0.0) + again.get(k, 0.0) for k in set(timings) | set(again)}
         info = {"solve_size": C.shape[0], "constant_fidelity": {}, "icp_iterations": 0, "icp_change": 0.0}
     else:
         C, info = base_intermap(match, settings, mA, regularizer, progress)
@@ -334,7 +360,8 @@ def correspond(A: Collection, B: Collection, match, settings: MethodSettings | N
     res = CorrespondenceResult(C, maps, {}, timings, (ia, ib), method, info["solve_size"],
                                info["constant_fidelity"], info["icp_iterations"], info["icp_change"],
                                settings.refine, regularizer, used_rig=bool(g is not None and "rig" in g.names),
-                               guides=[] if g is None else g.names, guide_weights={} if g is None else g.weights)
+                               guides=[] if g is None else g.names, guide_weights={} if g is None else g.weights,
+                               guide_pairs=[] if g is None else guide_pairs)
     if pairs == "all":
         t0 = time.perf_counter()
         for a, b in match.matches:

@@ -75,6 +75,62 @@ def aligned_stack(A: Collection, B: Collection, pairs, base_pair, rows_B: np.nda
     return np.concatenate(cols, axis=1)
 
 
+PAIR_SLACK = 0.1  # a pair whose pose residual exceeds the best of its row or column by more is dropped
+
+
+def pose_residuals(A: Collection, B: Collection, base_pair, rows_B: np.ndarray, images: np.ndarray,
+                   shapes_A=None, shapes_B=None) -> np.ndarray:
+    """(len(shapes_A), len(shapes_B)): RMS residual (in sqrt of A's base area) of each of B's
+    shapes moved by the best proper similarity onto each of A's shapes, through a map of B's
+    base vertices rows_B (m,) to `images` = (triangles (m,), barycentric (m, 3)) of A's base
+    faces (shapes None: all of the collection's)."""
+    ia, ib = (int(x) for x in base_pair)
+    tri, bary = images
+    faces = A.shapes[ia].faces[tri]
+    shapes_A = range(len(A.shapes)) if shapes_A is None else shapes_A
+    shapes_B = range(len(B.shapes)) if shapes_B is None else shapes_B
+    XBs = [B.shapes[int(b)].vertices[B.map_between(ib, int(b))][rows_B] for b in shapes_B]
+    w = np.ones(len(rows_B))
+    out = np.empty((len(shapes_A), len(XBs)))
+    for i, a in enumerate(shapes_A):
+        XA = A.shapes[int(a)].vertices[A.map_between(ia, int(a))]
+        Y = np.einsum("nk,nkd->nd", bary, XA[faces])
+        for j, XB in enumerate(XBs):
+            s, R, t = proper_similarity(XB, Y, w)
+            out[i, j] = np.sqrt(np.mean(np.sum((s * XB @ R.T + t - Y) ** 2, axis=1)))
+    return out / np.sqrt(max(A.shapes[ia].total_area(), 1e-300))
+
+
+def consistent_pairs(A: Collection, B: Collection, pairs, base_pair, rows_B: np.ndarray, images: np.ndarray,
+                     slack: float | None = None, repair: bool = False) -> list:
+    """The matched `pairs` [(a, b)] that a map B -> A (rows_B, images as in pose_residuals)
+    confirms: B's shape b fits A's shape a (pose_residuals) within 1 + slack (None:
+    PAIR_SLACK) of the best fit of a to any of B's shapes and of b to any of A's. The base
+    pair is always kept. Through the guided map, Soldier -> Michelle's six wrongly matched
+    frames (of 12) fit 1.11-1.54 times worse than the best, five of the right ones within
+    1.06 (one wrong pair of two nearly equal frames fits to 1.00); every pair of the bodies
+    and of X Bot -> Y Bot fits best."""
+    slack = PAIR_SLACK if slack is None else slack
+    R = pose_residuals(A, B, base_pair, rows_B, images)
+    base = tuple(int(x) for x in base_pair)
+    out = []
+    for a, b in pairs:
+        a, b = int(a), int(b)
+        r = R[a, b]
+        if (a, b) == base or (r <= (1 + slack) * R[a].min() and r <= (1 + slack) * R[:, b].min()):
+            out.append((a, b))
+    if repair:
+        used_a, used_b = {a for a, _ in out}, {b for _, b in out}
+        for a in range(R.shape[0]):
+            b = int(np.argmin(R[a]))
+            if a not in used_a and b not in used_b and R[a, b] <= (1 + slack) * R[:, b].min():
+                out.append((a, b))
+                used_a.add(a)
+                used_b.add(b)
+        out.sort()
+    return out
+
+
 def piece_labels(mesh: Mesh) -> np.ndarray:
     """(n,) connected piece of every vertex of `mesh` after welding."""
     w = weld_mesh(mesh)

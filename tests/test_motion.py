@@ -155,3 +155,20 @@ def test_a_target_turned_90_degrees_gets_the_same_map(tubes):
     assert np.mean(pm90.triangles == pm.triangles) > 0.99
     moved = np.linalg.norm(pm90.points(A.shapes[0]) - pm.points(A.shapes[0]), axis=1)
     assert moved.max() < 0.01 * 3.0 and np.median(moved) < 1e-4 * 3.0
+
+
+def test_wrongly_matched_pairs_do_not_guide_the_map(tubes):
+    """Two of the six matched pairs swapped (the matching's mistake): the map built from all
+    of them fits those poses worse than their right partners (core.pose_alignment.
+    consistent_pairs), so they guide the final map no more, and it stays right."""
+    import copy
+
+    A, B, WA, WB, settings, cache, match = tubes
+    base = tuple(int(x) for x in match.base_pair)
+    i, j = [k for k in range(6) if k != base[0]][1:3]
+    bad = copy.copy(match)
+    bad.matches = [(k, {i: j, j: i}.get(k, k)) for k in range(6)]
+    res = correspond(A, B, bad, settings, cache=cache)
+    assert (i, j) not in res.guide_pairs and (j, i) not in res.guide_pairs
+    assert res.to_json()["guide_pairs"] == [list(p) for p in res.guide_pairs]
+    assert _agreement(A, WA, WB, res.base_map) > 0.95
