@@ -37,9 +37,11 @@ class Resampling:
 def edges_of(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(edges (E, 2) with edges[:, 0] < edges[:, 1], face_edges (m, 3)): face_edges[f, k] is
     the edge between corners k and k+1 of face f."""
-    he = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
-    e, inv = np.unique(np.sort(he, axis=1), axis=0, return_inverse=True)
-    return e, inv.reshape(-1, 3)
+    he = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2), axis=1).astype(np.int64)
+    n = int(he.max()) + 1 if len(he) else 1
+    # one int64 key per edge: the same order as np.unique(axis=0), ~4x faster (row sorts are slow)
+    key, inv = np.unique(he[:, 0] * n + he[:, 1], return_inverse=True)
+    return np.stack([key // n, key % n], axis=1), inv.reshape(-1, 3)
 
 
 def euler_characteristic(faces: np.ndarray) -> int:
