@@ -4,7 +4,8 @@
 [--pairs base|all] [--p2p deblurred|nearest]]`
 
 Reads two collections (mesh files of each directory sorted by name; optional vertex maps
-`<file stem>.txt`), matches them (core.matching.match_collections) and writes
+`<file stem>.txt`), matches them (core.matching.match_collections; on decimated proxies
+for collections above 20K vertices, core.proxy, as the pipeline does) and writes
 OUT_DIR/result.json with whatever MatchResult.to_json() holds (matches [index in A, index
 in B] per shape of the smaller collection, base_pair, alignment_error, dimension,
 inner_product + reason, relaxation_lower_bound, optimality_gap, pair_distances, per-stage
@@ -26,7 +27,7 @@ from .cli_common import add_method_flags, method_settings, write_results
 from .collection import check_basis_size, read_collection
 from .errors import ShapeCollError
 from .laplacian import SpectralCache
-from .matching import match_collections
+from .proxy import match_with_proxies
 from .outputs import check_output_dir
 from .pipeline import captured_warnings, run_pipeline
 from .progress import StderrProgress
@@ -70,7 +71,8 @@ def run(args) -> int:
                                    method=args.p2p or "deblurred")
                 match, corr = res.match, res.correspondence
             else:
-                match, corr = match_collections(A, B, settings, cache=cache, progress=progress), None
+                # the same matching as run_pipeline's (proxies for large collections, core.proxy)
+                match, corr = match_with_proxies(A, B, settings, cache=cache, progress=progress, lift=False), None
     finally:
         progress.close()
     if not match.determined:  # one line on stderr; result.json says "determined": false

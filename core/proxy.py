@@ -110,10 +110,11 @@ def lifted_differences(col: Collection, proxy: CollectionProxy, d: ShapeDifferen
 
 
 def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | None = None, *,
-                       cache: SpectralCache | None = None, progress=None, **kwargs):
+                       cache: SpectralCache | None = None, progress=None, lift: bool = True, **kwargs):
     """core.matching.match_collections(A, B, ...) on the proxies of the large collections,
     its shape differences lifted to the full meshes (module docstring); the plain matching
-    when neither collection needs a proxy. kwargs go to match_collections."""
+    when neither collection needs a proxy. lift=False keeps the proxies' shape differences
+    (a run that builds no dense map: no full-mesh eigenbasis). kwargs go to match_collections."""
     from .matching import match_collections
 
     settings = settings or MethodSettings()
@@ -128,9 +129,9 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
     stats0 = dict(cache.stats)
     t0 = time.perf_counter()
     out = copy.copy(m)
-    if pa is not None:
+    if lift and pa is not None:
         out.differences_a = lifted_differences(A, pa, m.differences_a, cache)
-    if pb is not None:
+    if lift and pb is not None:
         out.differences_b = lifted_differences(B, pb, m.differences_b, cache)
     t_lift = time.perf_counter() - t0
     t = dict(m.timings_s)
@@ -143,5 +144,6 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
     sizes = ", ".join(f"{col.name} {col.shapes[0].n_vertices} -> {p.collection.shapes[0].n_vertices}"
                       for col, p in ((A, pa), (B, pb)) if p is not None)
     out.notes = list(m.notes) + [f"matched on decimated proxies ({sizes} vertices, core.proxy); "
-                                 "the dense map is built on the full meshes"]
+                                 + ("the dense map is built on the full meshes" if lift else
+                                    "shape differences on the proxies")]
     return out

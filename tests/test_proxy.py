@@ -43,8 +43,8 @@ def test_proxy_is_a_subset_of_the_vertices_shared_by_every_shape(cat_lion):
 
 def test_cat_lion_matched_on_proxies_mapped_on_the_full_meshes(cat_lion, monkeypatch):
     """Proxies of 2500 vertices: every pose matched, shape differences lifted to the full base
-    shapes close to the full meshes' own, and the dense maps (guided and analogy) as good as
-    from the full matching (lion -> cat 0.0202 / 0.0213 measured; full matching 0.0222 / 0.0244)."""
+    shapes close to the full meshes' own, and the analogy map from them as good as from the full
+    matching (lion -> cat 0.0213 measured, guided 0.0202; full matching 0.0244 / 0.0222)."""
     A, B, gt = cat_lion
     monkeypatch.setattr(proxy, "PROXY_VERTICES", PROXY)
     monkeypatch.setattr(proxy, "PROXY_ABOVE", 0)
@@ -63,7 +63,11 @@ def test_cat_lion_matched_on_proxies_mapped_on_the_full_meshes(cat_lion, monkeyp
                   np.linalg.norm(full.conformal[i][:k, :k]) for i in range(len(col)) if i != d.base)
         assert err < 0.4, (col.name, err)  # measured 0.26 (cat), 0.14 (lion)
         assert np.array_equal(d.area[d.base], np.eye(d.basis.k))
-    for guides, bound in (("auto", 0.0215), ("off", 0.0225)):
-        pm = correspond(A, B, m, settings, cache=cache, guides=guides).base_map
-        err = euclidean_error(A.shapes[m.base_pair[0]], pm.triangles, pm.barycentric, gt).mean()
-        assert err < bound, (guides, err)
+    # the analogy map (guides off) is the one that reads the lifted differences
+    pm = correspond(A, B, m, settings, cache=cache, guides="off").base_map
+    err = euclidean_error(A.shapes[m.base_pair[0]], pm.triangles, pm.barycentric, gt).mean()
+    assert err < 0.0225, err
+    # a match-only run (python -m core match) keeps the proxies' differences: same matching
+    m2 = proxy.match_with_proxies(A, B, settings, cache=cache, lift=False)
+    assert m2.matches == m.matches and m2.base_pair == m.base_pair
+    assert m2.differences_a.basis.operator.weld.shape[0] == PROXY
