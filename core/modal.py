@@ -129,9 +129,12 @@ def localize_modes(vecs: np.ndarray, mass: np.ndarray, vals: np.ndarray, max_ite
     last = -np.inf
     for _ in range(max_iter):
         V = vecs @ R  # (3n, k), coordinates interleaved per vertex
-        mag2 = np.sum((V * V).reshape(n, 3, k), axis=1)  # (n, k) |u_q(i)|^2
-        obj = float(np.sum(mass[:, None] * mag2 ** 2))
-        G = vecs.T @ (V * np.repeat(mass[:, None] * mag2, 3, axis=0))  # sum_i m_i |u_q(i)|^2 u_p(i).u_q(i)
+        V3 = V.reshape(n, 3, k)  # a view: scaled in place below
+        mag2 = np.einsum("ick,ick->ik", V3, V3)  # (n, k) |u_q(i)|^2
+        wm = mass[:, None] * mag2
+        obj = float(np.einsum("ik,ik->", wm, mag2))
+        V3 *= wm[:, None, :]
+        G = vecs.T @ V  # sum_i m_i |u_q(i)|^2 u_p(i).u_q(i)
         Us, _, Vt = np.linalg.svd(G)
         R = Us @ Vt
         if obj - last <= tol * abs(obj):
