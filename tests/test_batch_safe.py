@@ -4,7 +4,6 @@ unchanged after any failure (a failure midway is rolled back); --report gets the
 successful run is one undo step; repeated --uv runs get unique map names; frames within one
 frame of an action's range are accepted; a single shape per side is said before the work."""
 import json
-import os
 import time
 
 import pytest
@@ -201,9 +200,9 @@ def test_one_shape_per_side_is_said_before_the_work(capsys, tmp_path):
     assert doc["notes"] == [NOTE] and doc["stage"] == "compute"
 
 
-@pytest.mark.skipif(os.environ.get("SHAPECOLL_SLOW_TESTS") != "1",
-                    reason="slow (the two-shape certificate runs to its 120 s budget): SHAPECOLL_SLOW_TESTS=1")
 def test_one_shape_per_side_runs_the_two_shape_mode(capsys, tmp_path):
+    """The whole two-shape run on the tubes (the map search, no PM-SDP certificate: ~19 s at
+    load 7; the modal strategy's certificate ran to its 120 s budget here)."""
     build_tubes()
     rep = tmp_path / "r.json"
     code = batch.main(["--source", SRC, "--target", TGT, "--frames", "3", "--target-frames", "11",
