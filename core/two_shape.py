@@ -7,12 +7,13 @@ re-aligned in 3-D by a proper similarity fitted to their own correspondences, an
 with the displacement magnitudes of N_MODES localized ARAP vibration modes of each shape
 (core.modal), paired through their maps, as extra descriptors; the candidate whose
 pulled-back eigenfunctions B's basis represents best (map_search.spectral_residual, no
-ground truth; the best six by the sampled residual judged again on every vertex of B) is kept, read at full resolution and deblurred (core.pointmap), optionally
-refined by RHM. Measured (benchmarks/bench_two_shape.py --poses all --cross, score_p2p's
-Euclidean error): lion -> cat 0.0224 on pose 01 (was 0.160 with the strategy below),
-0.020-0.026 on all ten poses; posed differently (cat-reference/lion-05, cat-03/lion-07,
+ground truth; the best six by the sampled residual judged again on every vertex of B) is
+kept, read at full resolution and deblurred (core.pointmap), optionally refined by RHM.
+Measured (benchmarks/bench_two_shape.py --poses all --cross, score_p2p's Euclidean error):
+lion -> cat 0.0224 on pose 01 (was 0.160 with the strategy below; pyFM's automatic 0.042),
+0.020-0.027 on all ten poses; posed differently (cat-reference/lion-05, cat-03/lion-07,
 cat-06/lion-09) 0.054, 0.050, 0.038, but cat-01/lion-04 fails (0.23); ICT neutral faces of
-two identities 0.0105 (was 0.21).
+two identities 0.0104 (was 0.21).
 
 Strategy "modal" (the earlier mode, kept for comparison): each shape becomes a collection by
 modal analysis (core.modal.modal_collection: the rest shape plus +/- a few low ARAP
