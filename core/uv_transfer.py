@@ -487,6 +487,13 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
         sub = sub.tocoo()
         cand_corner, cand_tri = sub.row, sub.col
         p = loop_p[idx][cand_corner]
+        # only the triangles that can be the nearest: |p - centre| - radius bounds a triangle's
+        # distance from below, |p - centre| + radius from above (same answer, ~4x fewer tests)
+        dc = np.linalg.norm(tri_cen[cand_tri] - p, axis=1)
+        upper = np.full(len(idx), np.inf)
+        np.minimum.at(upper, cand_corner, dc + tri_rad[cand_tri])
+        near = dc - tri_rad[cand_tri] <= upper[cand_corner] * (1 + 1e-9) + 1e-12
+        cand_corner, cand_tri, p = cand_corner[near], cand_tri[near], p[near]
         q, cb = closest_points_on_triangles(p, tv[cand_tri, 0], tv[cand_tri, 1], tv[cand_tri, 2])
         d = np.linalg.norm(q - p, axis=1)
         order = np.lexsort((d, cand_corner))
