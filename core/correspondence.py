@@ -19,8 +19,9 @@ of core.guided_map instead: C from the guides' coefficients with the Laplacian t
 read in the joint space of the spectral embedding and the guides, B's matched poses moved
 onto A's through ZoomOut's map (core.pose_alignment) so that both characters' stacked poses
 join that space, the pointwise map read there, one smoothing step over B in A's stacked
-poses, and pieces of B mapped in mirror image mapped again (guides="off" keeps the analogy
-map).
+poses, with the rig each bone's region carried by an affine map (core.bone_warp), and
+pieces of B mapped in mirror image mapped again; matched pairs the map does not confirm
+stop guiding it and it is built again (CHECK_ROUNDS; guides="off" keeps the analogy map).
 Convention: C maps functions on A's base to functions on B's base; maps go from B's
 vertices to points on A (triangle of A's original faces + barycentric coordinates).
 """
@@ -47,6 +48,10 @@ ZOOMOUT_STEP = 5
 DENOISE_ROUNDS = 0  # with core.intermap.pointwise_map's query the denoising rounds hurt (cat/lion 0.0229 with 0,
 # 0.0250 with 10; ICT 0.0096 / 0.0107): the default map deblurs ZoomOut's C directly (core.pointmap.denoised_map)
 SAMPLES = 6000  # target vertices used by ICP and the denoising rounds (3000 lost 0.006 on the ICT faces)
+# After the guided map, the matched pairs it does not confirm stop guiding it and it is built
+# again (core.pose_alignment.consistent_pairs), at most once per entry; True: also pair up the
+# shapes left unpaired by their mutual best fit. Soldier -> Michelle rig off: 0.707 (no check),
+# 0.790 (one round, dropping only), 0.826 (these two rounds).
 CHECK_ROUNDS = (False, True)
 ZOOMOUT_SAMPLES = 10000  # target vertices ZoomOut fits C on (ICT, 9409: all; 6000 of them lost 0.0001-0.0013)
 
@@ -210,7 +215,8 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
     """(C (k1, k1), base PointMap, timings) of the guided map (core.guided_map) between the
     base shapes of `match` with `guides` (core.guides.Guides, weighted), B's poses of the
     matched `pairs` (None: all of match.matches) aligned to A's through ZoomOut's last map
-    (core.pose_alignment), mirrored pieces re-mapped."""
+    (core.pose_alignment), the map made smooth inside each bone's region when the rig guides
+    it (core.bone_warp), mirrored pieces re-mapped."""
     from . import bone_warp
     from . import guided_map as gm
     from . import pose_alignment as pa
