@@ -90,11 +90,26 @@ class NullCache:
         return self._values[key]
 
 
+SNR_POWER = 2  # exponent of snr_weight (see snr_weight for what larger ones did)
+
+
 def snr_weight(score: float) -> float:
-    """The say an operator gets in the combined alignment: ((1 - s) / s)^2 for score
-    s = error / null below 1 (how far below chance it aligns, over how far it misses),
-    0 at or above chance. s = 0.16 -> 27.6, 0.3 -> 5.4, 0.7 -> 0.18, 0.9 -> 0.012."""
+    """The say an operator gets in the combined alignment: ((1 - s) / s)^SNR_POWER for
+    score s = error / null below 1 (how far below chance it aligns, over how far it misses),
+    0 at or above chance. s = 0.16 -> 27.6, 0.3 -> 5.4, 0.7 -> 0.18, 0.9 -> 0.012.
+
+    Measured against larger exponents (issue 13, session 2): on the independently remeshed
+    ICT faces with 20 expressions the area operator (score ~0.27) prefers a wrong swap of two
+    nearly still expressions (mouthRollUpper / mouthFrown_R) by 10 % of its error while the
+    extrinsic one (~0.16) prefers the truth by 2 %: a 30-pair sample of initial base pairs
+    came out all right for 2/30 with exponent 2, 1/30 with 4, 28/30 with 5, 30/30 with 6
+    and 8. But with 4 and above a 10-expression ICT draw as given (evaluation.sbc14 n = 10,
+    draw 1; tests/test_matching.py) drops from 10/10 to 7/10: there the extrinsic operator
+    aligns a wrong matching at score 0.066 and only conformal's say (score 0.29) walks the
+    base re-selection away from it. Capping area's weight at conformal's (area is trusted no
+    more than the other intrinsic operator) fails the same draw. No exponent of this score
+    alone satisfies both, so 2 stays and the remeshed 20-expression set is not solved."""
     s = float(score)
     if not np.isfinite(s) or s >= 1.0:
         return 0.0
-    return float(((1.0 - s) / max(s, 1e-9)) ** 2)
+    return float(((1.0 - s) / max(s, 1e-9)) ** SNR_POWER)

@@ -99,6 +99,26 @@ def collections(chosen: list[str], extras: list[str], rng: np.random.Generator):
     return A, B, inv[:n]
 
 
+def m_values(n: int, step: int | None = None) -> list[int]:
+    """The extra-shape counts run() uses for size n: 0, step, .., n (step max(1, n // 4))."""
+    step = step or max(1, n // 4)
+    ms = list(range(0, n + 1, step))
+    return ms if ms[-1] == n else ms + [n]
+
+
+def draw_run(n: int, draw: int, m: int, pool: list[str], seed: int = 0, policy: str = "avoid"):
+    """(A, B, partner, initial base pair) of run()'s draw `draw` at size n with m extras
+    (m one of m_values(n)): the same expressions, order and seeded initial base pair."""
+    rng = np.random.default_rng([seed, n, draw])
+    chosen, extras = draw_expressions(pool, n, rng, policy)
+    for mm in m_values(n):
+        base = (int(rng.integers(n)), int(rng.integers(n + mm)))
+        if mm == m:
+            break
+    A, B, partner = collections(chosen, extras[:m], np.random.default_rng([seed, n, draw, m]))
+    return A, B, partner, base
+
+
 def run(args, out) -> int:
     settings = settings_from(args)
     out.record("core_version", core_version())  # before the run: the code that runs
