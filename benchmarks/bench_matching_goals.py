@@ -23,6 +23,15 @@ Goals (../shared/data; a goal whose data is absent is skipped with a line saying
   the time of a fixed numpy workload run just before (ratio = match / reference).
 Runs use certify=False except timing (the CLI's default). Eigenbases can be kept on disk with
 --cache-dir (a re-run reuses them).
+
+Measured 2026-12-16 (commit 41db5a6, OMP_NUM_THREADS=1, 2 shared cores at load 5-9 unless said):
+remeshed cat_lion 100/100, cat_lion_turned 100/100, ict12 144/144, ict12_turned 144/144, ict20
+20/400 (mean 0.905: mouthRollUpper / mouthFrown_R swapped, see core.selection.snr_weight),
+ict20_turned 1/40 of a --pairs 40 sample (0.901); unchanged cat_lion 100/100, ict20 400/400,
+Mixamo 144/144 on the full frames and 144/144 on proxies; partial mean 0.9976 (118/120 all
+right, min 6/7); extra_shapes n=20 at 2n 0.950 (1.00, 0.95, 0.95, 0.90); determined and
+refusal met; timing at load 1.0: 4.07 s wall, matching total 2.80 s (reference 0.45 s, ratio
+9.0; the rule before the two-round stop: 6.2 s wall, total 4.8 s at the same moment).
 """
 from __future__ import annotations
 
