@@ -73,12 +73,13 @@ def _matched_pairs(props) -> list[list[str]]:
     return [[p.source_label, p.target_label] for p in props.pairs]
 
 
-def run_pair(kind: str, out: Path, samples: int, render: bool) -> dict:
-    """Build, sample, match, transfer, save and render one pair; returns the summary."""
+def run_pair(kind: str, out: Path, samples: int, render: bool, use_rig: bool = True) -> dict:
+    """Build, sample, match, transfer, save and render one pair; returns the summary.
+    use_rig=False is the panel's Use Rig off (batch.py --no-rig); its files end in _norig."""
     t0 = time.perf_counter()
     times = {}
     bpy.ops.wm.read_homefile(use_empty=True)
-    stem = "demo" if kind == "body" else "demo_face"
+    stem = ("demo" if kind == "body" else "demo_face") + ("" if use_rig else "_norig")
     summary = {"pair": kind, "stages": [], "notes": []}
     if kind == "body":
         pair = characters.build_body_pair()
@@ -100,6 +101,7 @@ def run_pair(kind: str, out: Path, samples: int, render: bool) -> dict:
     load_addon()
     matched = None
     props = bpy.context.scene.shapecoll
+    props.use_rig = use_rig
     if kind == "body":
         _configure(props, src, tgt, "FRAMES", pair["frames"])
     else:
@@ -128,6 +130,7 @@ def run_pair(kind: str, out: Path, samples: int, render: bool) -> dict:
             summary["stages"].append("matched")
             matched = _matched_pairs(props)
             summary["alignment_error"] = props.alignment_error
+            summary["use_rig"] = bool(props.use_rig)
             for key in ("bone_agreement", "bone_agreement_baseline"):  # -1: the rigs do not correspond
                 summary[key] = getattr(props, key) if getattr(props, key) >= 0 else None
             t = time.perf_counter()
@@ -200,9 +203,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=REPO / "out")
     ap.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel")
     ap.add_argument("--no-render", action="store_true", help="skip the picture")
+    ap.add_argument("--no-rig", action="store_true",
+                    help="keep the rigs' skin weights out of the dense map (out/demo_norig.*)")
     args = ap.parse_args(argv)
     kinds = ("body", "face") if args.pair == "both" else (args.pair,)
-    results = [run_pair(k, args.out.resolve(), args.samples, not args.no_render) for k in kinds]
+    results = [run_pair(k, args.out.resolve(), args.samples, not args.no_render, not args.no_rig) for k in kinds]
     ok = True
     print()
     for r in results:

@@ -222,3 +222,24 @@ def test_demo_job_runs_end_to_end(tmp_path):
             "the target does not show the source's texture"
     else:
         assert (target_half > 0.3).mean() < 0.005  # plain material until the pipeline exists
+
+
+def test_demo_no_rig_writes_its_own_files(tmp_path):
+    """`scripts/demo.sh --no-rig`: the panel's Use Rig off; its files are demo_norig.* (the
+    rig run's demo.* are not touched), every pose still matched, and geometry alone beats the
+    rest-pose nearest vertex clearly (measured 0.810 against 0.659)."""
+    import json
+    import subprocess
+
+    repo = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "bl"))
+    out = subprocess.run([sys.executable, str(repo / "demo" / "run_demo.py"), "--out", str(tmp_path),
+                          "--no-rig", "--no-render"], cwd=repo, env=env, capture_output=True, text=True,
+                         timeout=900)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    assert not (tmp_path / "demo.json").exists() and (tmp_path / "demo_norig.blend").is_file()
+    summary = json.loads((tmp_path / "demo_norig.json").read_text())
+    assert summary["use_rig"] is False
+    assert summary["correct"] == len(summary["matches"]) == 10, summary["matches"]
+    assert summary["bone_agreement"] > 0.78, summary["bone_agreement"]
+    assert summary["bone_agreement"] > summary["bone_agreement_baseline"] + 0.1
