@@ -4,13 +4,10 @@ match_collections(A, B) embeds each collection's shape differences (w.r.t. a bas
 per collection) by classical MDS, aligns the two embeddings (core.alignment: Procrustes
 matching, core.procrustes, or for collections of different sizes core.partial_matching),
 re-selects the base pair as the matched pair closest after alignment, and repeats while
-that gives a new pair, until two consecutive rounds give the same matching (the second
-from a base pair the first matched: converged; on cat/lion from (8, 6), the CLI's seed-0
-start, this stops after 2 rounds instead of 5, each round costing two k1 eigenbases).
-When re-selection stalls (the base pair re-selects itself, or the chain returns to a
-pair already tried), the next-closest matched pair not tried yet is probed (at most
-MAX_PROBES times): if its score is lower the search goes on from there, otherwise it
-stops. Why: a true base pair can re-select itself with a poor alignment (on
+that gives a new pair. When re-selection stalls (the base pair re-selects itself, or the
+chain returns to a pair already tried), the next-closest matched pair not tried yet is
+probed (at most MAX_PROBES times): if its score is lower the search goes on from there,
+otherwise it stops. Why: a true base pair can re-select itself with a poor alignment (on
 the ICT faces, base pair jawOpen/jawOpen stalls at e = 0.10 with two expressions swapped,
 whether the search starts there or arrives there; the probe walks on to e = 0.04 and
 20/20). The kept round is, among those whose base pair is matched to itself by its own
@@ -223,8 +220,6 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         rounds.append((base, chosen, als))
         if not reselect:
             break
-        if len(rounds) > 1 and _same_matching(rounds[-2], rounds[-1], swap):
-            break  # two base pairs give the same self-consistent matching: converged
         if probing:  # a probe that does not lower the score ends the search
             probing = False
             if chosen.score >= _best_round(rounds[:-1], swap)[1].score:
@@ -309,14 +304,6 @@ def _certify(chosen: Alignment) -> None:
     chosen.procrustes.lower_bound = cert.lower_bound
     chosen.procrustes.gap = chosen.procrustes.objective - cert.lower_bound
 
-
-
-def _same_matching(r1: tuple, r2: tuple, swap: bool) -> bool:
-    """True when round r2 (base, Alignment, alignments) assigns as round r1 did and matches
-    its own base pair to itself (its base is one of r1's matched pairs, so it does whenever
-    the assignments agree)."""
-    return (np.array_equal(r1[1].procrustes.assignment, r2[1].procrustes.assignment)
-            and _self_consistent(r2[0], r2[1], swap))
 
 
 def _closest_pairs(al: Alignment, swap: bool) -> list[tuple[int, int]]:

@@ -153,17 +153,6 @@ def test_cat_lion_every_initial_base_pair(cat_lion):
     assert all(a == b for a, b in finals), finals  # the final base pair is always a true pair
 
 
-def test_cat_lion_stops_once_two_rounds_agree(cat_lion):
-    """From the false initial pair (8, 6) the first round already matches all ten poses and
-    the re-selected pair (7, 7) gives the same matching: the search stops there (2 rounds,
-    two eigenbases per side, instead of walking on through (5, 5), (4, 4), (3, 3))."""
-    A, B, cache = cat_lion
-    r = match_collections(A, B, cache=cache, initial_base=(8, 6), certify=False)
-    assert accuracy(r.matches) == 10
-    assert r.base_history == [(8, 6), (7, 7)], r.base_history
-    assert r.base_pair[0] == r.base_pair[1]
-
-
 def test_cat_lion_certificate_and_subset(cat_lion):
     A, B, cache = cat_lion
     r = match_collections(A, B, cache=cache, initial_base=(3, 7))
