@@ -15,6 +15,7 @@ from core.matching import match_collections
 from core.mesh import Mesh, write_obj
 from core.settings import MethodSettings
 from core.shape_difference import shape_differences
+from evaluation.datasets import write_collection_obj
 from test_laplacian import icosphere
 
 AXES = [(1.0, 1.0, 1.0), (1.8, 1.0, 1.0), (1.0, 1.7, 0.8), (1.3, 1.3, 0.6), (0.7, 1.5, 1.6), (2.2, 0.9, 1.2)]
@@ -106,10 +107,8 @@ def test_progress_and_cancel():
 def test_cli_match_writes_result(tmp_path):
     A, _ = ellipsoids(False)
     B, _ = ellipsoids(True, seed=5)
-    for col, d in ((A, tmp_path / "a"), (B, tmp_path / "b")):
-        d.mkdir()
-        for i, s in enumerate(col.shapes):
-            write_obj(d / f"s{i:02d}.obj", s)
+    write_collection_obj(A, tmp_path / "a")
+    write_collection_obj(B, tmp_path / "b")
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "core", "match", str(tmp_path / "a"), str(tmp_path / "b"),
                            "-o", str(out), "--inner-product", "auto", "--seed", "3"],
@@ -257,10 +256,8 @@ def test_two_shapes_per_side_is_undetermined(tmp_path):
     assert js["determined"] is False and js["alignment_error"] is None
     assert "undetermined" in js["notes"][0]
     assert match_collections(A, B, MethodSettings(k1=15), certify=False).to_json()["determined"] is True
-    for col, d in ((A2, tmp_path / "a"), (B2, tmp_path / "b")):
-        d.mkdir()
-        for i, s in enumerate(col.shapes):
-            write_obj(d / f"s{i:02d}.obj", s)
+    write_collection_obj(A2, tmp_path / "a")
+    write_collection_obj(B2, tmp_path / "b")
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "core", "match", str(tmp_path / "a"), str(tmp_path / "b"),
                            "-o", str(out), "--k1", "15"], cwd=REPO, capture_output=True, text=True, timeout=300)
