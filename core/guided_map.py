@@ -134,11 +134,15 @@ def _row_pairs(M: sp.csr_matrix, rows: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _best_per_query(q: np.ndarray, cost: np.ndarray, n_q: int) -> np.ndarray:
-    """Index into q/cost of the lowest cost of each query 0..n_q-1 (every query present)."""
-    order = np.lexsort((cost, q))
-    first = np.ones(len(order), bool)
-    first[1:] = q[order][1:] != q[order][:-1]
-    return order[first]
+    """Index into q/cost of the lowest cost of each query 0..n_q-1 (q ascending, as _row_pairs
+    gives it, every query present; of equal costs the first, NaN as +inf). One segmented
+    minimum, no sort (the lexsort it replaces took 1.2 s of the X Bot -> Y Bot point map)."""
+    cost = np.where(np.isnan(cost), np.inf, cost)
+    starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
+    hit = np.flatnonzero(cost <= np.minimum.reduceat(cost, starts)[q])
+    first = np.ones(len(hit), bool)
+    first[1:] = q[hit[1:]] != q[hit[:-1]]
+    return hit[first]
 
 
 def walk_to_nearest(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, start: np.ndarray,
@@ -150,14 +154,17 @@ def walk_to_nearest(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, start: np
     ee = np.einsum("ij,ij->i", E, E)
     cur = np.asarray(start, np.int64).copy()
     for s in range(0, len(X), chunk):
-        x, c = np.ascontiguousarray(X[s:s + chunk], np.float32), cur[s:s + chunk]
+        x, c = np.ascontiguousarray(X[s:s + chunk], np.float32), cur[s:s + chunk].copy()
+        active = np.arange(len(c))  # the queries still walking (one that stayed put stays put)
         for _ in range(max_steps):
-            q, v = _row_pairs(g.ring1, c)
-            d = ee[v] - 2.0 * np.einsum("ij,ij->i", E[v], x[q])
-            nxt = v[_best_per_query(q, d, len(c))]
-            if np.array_equal(nxt, c):
+            q, v = _row_pairs(g.ring1, c[active])
+            d = ee[v] - 2.0 * np.einsum("ij,ij->i", E[v], x[active[q]])
+            nxt = v[_best_per_query(q, d, len(active))]
+            moved = nxt != c[active]
+            if not moved.any():
                 break
-            c = nxt
+            active = active[moved]
+            c[active] = nxt[moved]
         cur[s:s + chunk] = c
     return cur
 

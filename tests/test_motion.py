@@ -172,3 +172,32 @@ def test_wrongly_matched_pairs_do_not_guide_the_map(tubes):
     assert (i, j) not in res.guide_pairs and (j, i) not in res.guide_pairs
     assert res.to_json()["guide_pairs"] == [list(p) for p in res.guide_pairs]
     assert _agreement(A, WA, WB, res.base_map) > 0.95
+
+
+def test_surface_walk_finds_what_a_search_of_every_vertex_finds():
+    """guided_map's segmented best-per-query and its walk (which stops moving the queries that
+    stayed put) against plain references: the lowest cost per query, first of ties, as a
+    lexsort picks it; on a tube, a walk in 3-D from anywhere ends at a vertex no neighbour of
+    which is closer, mostly the nearest of all."""
+    from core import guided_map as gm
+
+    rng = np.random.default_rng(3)
+    q = np.concatenate([np.arange(300), rng.integers(0, 300, 4000)])
+    q.sort()
+    cost = rng.integers(0, 5, len(q)).astype(float)  # many ties
+    order = np.lexsort((cost, q))
+    first = np.ones(len(order), bool)
+    first[1:] = q[order][1:] != q[order][:-1]
+    assert np.array_equal(gm._best_per_query(q, cost, 300), order[first])
+    v, f, _ = tube(radius=1.0, length=1.0, rings=6, segments=24)
+    g = gm.SurfaceGraph(Mesh(v, f))
+    P = v[g.rep]
+    X = rng.normal(size=(500, 3)) * [3.0, 3.0, 0.3] + [0, 0, 0.5]
+    got = gm.walk_to_nearest(g, P, X, rng.integers(0, g.n, len(X)), max_steps=200, chunk=128)
+    d_got = np.sum((P[got] - X) ** 2, axis=1)
+    ring = g.ring1.tocsr()
+    for i in range(len(X)):
+        nb = ring.indices[ring.indptr[got[i]]:ring.indptr[got[i] + 1]]
+        assert d_got[i] <= np.sum((P[nb] - X[i]) ** 2, axis=1).min() * (1 + 1e-5) + 1e-6
+    d_best = np.min(np.sum((P[None, :, :] - X[:, None, :]) ** 2, axis=2), axis=1)
+    assert np.mean(np.isclose(d_got, d_best, rtol=1e-5, atol=1e-6)) > 0.9
