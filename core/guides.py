@@ -28,7 +28,7 @@ MIN_MOTION_PAIRS = 3  # fewer matched pairs carry too little motion to guide the
 # 0.014-0.017 rad on the ICT face expressions (where the motion guide cost 0.0095 -> 0.0099 of
 # mean geodesic error). Below this angle on either side the motion block is left out.
 MIN_MOTION_ANGLE = 0.1
-# Weights measured on the character pairs (/work/tmp/densemap/core_run.py). Motion 3 -> 8 took
+# Weights measured on the character pairs (session-4 scratch harness over core.pipeline). Motion 3 -> 8 took
 # rig-off bone agreement 0.773 -> 0.801 (bodies), 0.786 -> 0.818 (bodies + accessories),
 # 0.852 -> 0.872 (Soldier -> Michelle) at a conformal median 0.33 -> 0.45 on the bodies, but
 # cost lion -> cat 0.0202 -> 0.0227 (score_p2p; the analogy map 0.0213) and changed nothing on

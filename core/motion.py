@@ -15,7 +15,7 @@ angles). The vector of these angles is the vertex's descriptor:
 - it needs no rig and no landmarks, only the frames the matching paired.
 
 Measured with a plain nearest neighbour in this descriptor alone (bone agreement,
-/work/tmp/densemap/probe2.py): SlimBody -> HeavyBody 0.83 (rest-pose nearest vertex 0.66),
+a session-4 scratch probe, not kept): SlimBody -> HeavyBody 0.83 (rest-pose nearest vertex 0.66),
 X Bot -> Y Bot 0.89 (0.645), Soldier -> Michelle 0.87 (0.235).
 """
 from __future__ import annotations

@@ -27,7 +27,8 @@ an unmatched one, or swap two partners; best move first, batched) from several s
   shapes (de Silva & Tenenbaum 2004), re-matched, until the subset repeats.
 
 Measured on cat (10 poses) against lion with 3 poses dropped, for 40 of the 120 drop sets
-and 2 true base pairs each (scratch runs under /work/tmp/matching, extrinsic differences):
+and 2 true base pairs each (session-3 scratch runs, extrinsic differences;
+the 120-set sweep is `benchmarks/bench_matching_goals.py --goals partial`):
 the re-centred alignment alone 0.82 mean accuracy, the base-anchored start + local search
 0.96; on ICT 20 expressions into 40 (evaluation extra_shapes), 0.26 -> 0.81.
 
