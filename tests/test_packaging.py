@@ -77,6 +77,18 @@ out["operators"] = [n for n in ("sample", "run", "write_labels", "transfer_uvs")
 site = os.path.join(os.environ["BLENDER_USER_RESOURCES"], "extensions", ".local", "lib",
                     f"python{sys.version_info.major}.{sys.version_info.minor}", "site-packages")
 out["site_packages"] = sorted(os.listdir(site)) if os.path.isdir(site) else []
+# every shared library the wheels installed loads (dlopen, all symbols bound): the linux
+# wheels' libraries are stripped and scipy's are partly left out (tools/build_extension.SLIM)
+import ctypes
+out["libraries"], out["unloadable"] = 0, []
+for root, _dirs, files in os.walk(site):
+    for f in sorted(files):
+        if f.endswith(".so") or ".so." in f:
+            out["libraries"] += 1
+            try:
+                ctypes.CDLL(os.path.join(root, f))
+            except OSError as exc:
+                out["unloadable"].append(f"{os.path.relpath(os.path.join(root, f), site)}: {exc}")
 if have_pipeline and pkg is not None:
     # the repo's embedded body pair (demo/characters.py needs only bpy/numpy/mathutils)
     spec = importlib.util.spec_from_file_location("demo_characters", os.path.join(repo, "demo", "characters.py"))
@@ -117,24 +129,30 @@ def test_linux_zip_contents(linux_zip):
     assert sorted("./" + w for w in wheels) == sorted(manifest["wheels"])
     bundled = {Path(w).name.split("-")[0].lower() for w in wheels}
     assert bundled == {"scipy", "cvxpy", "scs", "robust_laplacian", "potpourri3d"}  # no numpy, no unused solver
-    # the slimmed wheels: no test suites, no MKL build of scs (tools/build_extension.SLIM), RECORD consistent
+    # the slimmed wheels: no test suites, no MKL build of scs, no static libraries, no unused
+    # scipy subpackages (tools/build_extension.SLIM), RECORD consistent
     import fnmatch
     import io
 
     with zipfile.ZipFile(linux_zip) as z:
         for w in wheels:
-            patterns = be.SLIM.get(be._norm(Path(w).name.split("-")[0]))
+            patterns = be.slim_patterns(Path(w).name.split("-")[0])
             if not patterns:
                 continue
             with zipfile.ZipFile(io.BytesIO(z.read(w))) as wz:
                 members = {m for m in wz.namelist() if not m.endswith("/")}
                 assert not [m for m in members if any(fnmatch.fnmatch(m, p) for p in patterns)], w
                 record = next(m for m in members if m.endswith(".dist-info/RECORD"))
-                listed = {row.split(",")[0] for row in wz.read(record).decode().splitlines() if row}
+                rows = [row.split(",") for row in wz.read(record).decode().splitlines() if row]
+                listed = {row[0] for row in rows}
                 assert listed == members, (w, sorted(listed ^ members)[:5])
+                # hashes and sizes match what is there (stripped libraries get new ones)
+                bad = [r[0] for r in rows if r[1] and (be._record_hash(wz.read(r[0])) != r[1]
+                                                       or int(r[2]) != wz.getinfo(r[0]).file_size)]
+                assert not bad, (w, bad[:5])
     size_mib = linux_zip.stat().st_size / 2**20
     print(f"\nlinux-x64 zip: {size_mib:.1f} MiB")
-    assert size_mib < 50  # 84 MiB before the slimming (issue 16's goal, < 40 MiB, needs a smaller SDP solver)
+    assert size_mib < 40  # issue 16's goal (84 MiB before any slimming, 48.1 before the static libraries went)
     assert all("cp311" in w or "abi3" in w or "py3-none-any" in w for w in wheels)
     assert all(("manylinux" in w) or w.endswith("none-any.whl") for w in wheels)
     assert "core/uv_transfer.py" in names and "__init__.py" in names and "uv.py" in names
@@ -157,6 +175,8 @@ def test_install_enable_and_run_from_installed_copy(linux_zip, tmp_path):
     assert {"scipy", "cvxpy", "scs", "robust_laplacian", "potpourri3d"} <= set(out["site_packages"])
     assert not {"clarabel", "osqp", "jinja2"} & set(out["site_packages"])
     assert "numpy" not in out["site_packages"]
+    assert out["libraries"] > 50 and not out["unloadable"], out["unloadable"][:5]
+    assert "lib" not in out["site_packages"]  # geometry-central's static library is not installed
     assert "transfer_uvs" in out["operators"]
     if not have_pipeline:
         pytest.skip("core/pipeline.py is not in this checkout yet: installed and enabled, flow not run")
@@ -165,3 +185,23 @@ def test_install_enable_and_run_from_installed_copy(linux_zip, tmp_path):
     assert [list(m) for m in flow["matches"]] == out["expected_matches"]
     assert flow["uv"]["uv_map"] == "UVMap_from_source" and flow["uv"]["straddling_after"] == 0
     assert any("UVMap_from_source" in maps for maps in out["uv_maps"].values())
+
+
+@pytest.mark.skipif(not os.environ.get("SHAPECOLL_SLOW_TESTS"), reason="set SHAPECOLL_SLOW_TESTS=1 (builds all "
+                    "four zips: ~7 s from build/wheel-cache, ~2 min and ~200 MB of downloads without it)")
+def test_every_platform_zip_is_under_40_mib(tmp_path):
+    """Issue 16's goal: every platform's zip < 40 MiB, each validated by Blender's validator
+    (be.build validates the staged tree and the zip), every bundled wheel for its platform."""
+    zips = be.build(be.PLATFORMS, out_dir=tmp_path, build_dir=REPO / "build", log=lambda *a: None)
+    sizes = {p: z.stat().st_size / 2**20 for p, z in zips.items()}
+    print("\n" + ", ".join(f"{p} {s:.1f} MiB" for p, s in sizes.items()))
+    assert set(sizes) == set(be.PLATFORMS)
+    assert all(s < 40 for s in sizes.values()), sizes
+    for plat, z in zips.items():
+        with zipfile.ZipFile(z) as zf:
+            wheels = [n for n in zf.namelist() if n.startswith("wheels/")]
+        assert {Path(w).name.split("-")[0].lower() for w in wheels} == \
+            {"scipy", "cvxpy", "scs", "robust_laplacian", "potpourri3d"}, plat
+        want = {"linux-x64": "manylinux", "windows-x64": "win_amd64", "macos-arm64": "macosx",
+                "macos-x64": "macosx"}[plat]
+        assert all(want in w or w.endswith("none-any.whl") for w in wheels), (plat, wheels)

@@ -20,12 +20,21 @@ Not the solvers cvxpy only probes for (clarabel, osqp and osqp's jinja2 + markup
 cvxpy imports without them. Downloaded with `pip download --only-binary=:all:
 --python-version 3.11 --platform <tag> --no-deps NAME==VER` into
 build/wheel-cache/<platform>/ and reused from there (--offline: use the cache only, fail if
-something is missing). Three wheels are bundled slimmed (`slim_wheel`, SLIM: the same wheel
-without the listed members, its RECORD rewritten, written to
-build/wheel-cache/<platform>/slim/): scipy and cvxpy without their test suites, scs without
-its MKL build (scs._scs_mkl, 31 MB of the 43 MB linux wheel; without it scs's automatic
-choice is its bundled QDLDL build, which gives the same PM-SDP bounds to 1e-7 and is no
-slower on the sizes used: cat/lion 0.4 s instead of 1.1 s).
+something is missing). Every wheel is bundled slimmed (`slim_wheel`, SLIM: the same wheel
+without the listed members, deflated at level 9, its RECORD rewritten, written to
+build/wheel-cache/<platform>/slim/): scipy and cvxpy without their test suites; scipy
+without the subpackages nothing imports (io, odr, cluster, fftpack, datasets, misc), the
+scipy.stats tables and samplers only Sobol / stats.sampling load, and its Cython/C sources;
+scs without its MKL build (scs._scs_mkl, 31 MB of the 43 MB linux wheel; without it scs's
+automatic choice is its bundled QDLDL build, which gives the same PM-SDP bounds to 1e-7 and
+is no slower on the sizes used: cat/lion 0.4 s instead of 1.1 s) and without the indirect,
+dense and Accelerate builds nothing asks for; robust-laplacian and potpourri3d without the
+static geometry-central library (lib/, link time only: 4.5 MB of the linux zip, 10.4 MB of
+the windows one). On linux-x64 the ELF extension modules are stripped of their static
+symbol tables (binutils `strip --strip-unneeded`, 1.0 MiB; not the libraries auditwheel
+grafted into <name>.libs/, which strip breaks). Zips, measured: linux-x64 39.6,
+windows-x64 36.5, macos-arm64 23.2, macos-x64 26.2 MiB (scs's own OpenBLAS is 11.5 MiB of
+the linux one: it cannot share scipy's, whose symbols are renamed scipy_*).
 """
 from __future__ import annotations
 
@@ -52,15 +61,34 @@ WHEELS = {
 }
 # members left out of a bundled wheel (fnmatch patterns on the archive path; see the docstring)
 SLIM = {
-    "scipy": ("*/tests/*",),
+    # subpackages nothing imports (neither the core, cvxpy, scs, robust-laplacian, potpourri3d
+    # nor the scipy modules they import: `import cvxpy` pulls in stats, signal, interpolate,
+    # integrate, ndimage, fft, special, optimize), and the Cython/C sources of the build
+    "scipy": ("*/tests/*", "scipy/io/*", "scipy/odr/*", "scipy/cluster/*", "scipy/fftpack/*",
+              "scipy/datasets/*", "scipy/misc/*", "*.pyx", "*.pxd", "*.pxi", "*.h",
+              # scipy.stats' quasi-Monte Carlo tables and UNU.RAN samplers: loaded only by
+              # scipy.stats.qmc.Sobol and scipy.stats.sampling, which nothing calls
+              "scipy/stats/_sobol_direction_numbers.npz", "scipy/stats/_unuran/*"),
     "cvxpy": ("*/tests/*",),
-    "scs": ("scs/_scs_mkl*", "scs/LICENSE-INTEL-MKL.txt"),
+    # only scs._scs_direct (QDLDL) is loaded: the MKL build, the indirect (CG), dense and
+    # Accelerate builds are each loaded only when asked for by name
+    "scs": ("scs/_scs_mkl*", "scs/LICENSE-INTEL-MKL.txt", "scs/_scs_indirect*", "scs/_scs_dense*",
+            "scs/_scs_accelerate*"),
+    # the static geometry-central library the bindings were linked with (link time only; both
+    # wheels would extract it to the same site-packages/lib/ path)
+    "robust-laplacian": ("lib/*",),
+    "potpourri3d": ("lib/*",),
 }
 # where a pinned version has no cp311 wheel for a platform, the newest that has one
 PLATFORM_PINS = {
     "macos-x64": {"scs": "3.2.8"},  # scs 3.3.x ships no macOS x86_64 wheels
+    # scs 3.3.2's win_amd64 wheel carries a 51 MB OpenBLAS DLL (12.7 MB zipped), 3.3.1's a
+    # 28 MB one (7.5 MB zipped): the difference between a 41.4 and a 36.6 MiB zip
+    "windows-x64": {"scs": "3.3.1"},
 }
 NEVER_BUNDLED = ("numpy",)
+# platforms whose wheels' ELF libraries are stripped of their static symbol tables (_strip_elf)
+STRIP_PLATFORMS = ("linux-x64",)
 
 # Blender platform -> pip platform tags (a wheel matching any of them is accepted)
 PLATFORM_TAGS = {
@@ -101,6 +129,11 @@ def _norm(name: str) -> str:
     return re.sub(r"[-_.]+", "_", name).lower()
 
 
+def slim_patterns(name: str) -> tuple[str, ...]:
+    """SLIM's patterns for the distribution `name` (any spelling: robust_laplacian, robust-laplacian)."""
+    return next((v for k, v in SLIM.items() if _norm(k) == _norm(name)), ())
+
+
 def cached_wheel(cache: Path, name: str, version: str) -> Path | None:
     for whl in sorted(cache.glob("*.whl")):
         parts = whl.name.split("-")
@@ -135,16 +168,51 @@ def fetch_wheels(platform: str, cache_root: Path, offline: bool = False, log=pri
     return out
 
 
-def slim_wheel(whl: Path, patterns, out_dir: Path) -> Path:
+def _strip_elf(data: bytes) -> bytes:
+    """`data` (an ELF shared object) without its static symbol table and debug sections
+    (binutils `strip --strip-unneeded`: the dynamic symbols it links and is loaded by stay);
+    the original when stripping does not make it smaller."""
+    import tempfile
+
+    exe = shutil.which("strip")
+    if exe is None:
+        raise BuildError("binutils' `strip` is needed to build linux-x64 (apt-get install binutils)")
+    with tempfile.TemporaryDirectory() as tmp:
+        f = Path(tmp) / "lib.so"
+        f.write_bytes(data)
+        r = subprocess.run([exe, "--strip-unneeded", str(f)], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise BuildError(f"strip failed: {r.stderr.strip()}")
+        out = f.read_bytes()
+    return out if len(out) < len(data) else data
+
+
+def _record_hash(data: bytes) -> str:
+    import base64
+    import hashlib
+
+    return "sha256=" + base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
+
+
+SLIM_WHEEL_VERSION = 2  # bumped when slim_wheel's output changes for the same settings
+
+
+def slim_wheel(whl: Path, patterns, out_dir: Path, strip: bool = False) -> Path:
     """A copy of wheel `whl` in out_dir (same file name) without the members matching any of
-    `patterns` (fnmatch), RECORD rewritten to list what is left; reused when newer than whl."""
+    `patterns` (fnmatch), with its ELF members stripped when `strip` (_strip_elf), every member
+    deflated at level 9, RECORD rewritten to list what is left with the hash and size of what
+    changed; reused when newer than whl and made with the same settings (listed in
+    <name>.patterns beside it)."""
     import csv
     import fnmatch
     import io
     import zipfile
 
     out = out_dir / whl.name
-    if out.is_file() and out.stat().st_mtime >= whl.stat().st_mtime:
+    stamp = out_dir / (whl.name + ".patterns")
+    listed = "\n".join(patterns) + f"\nstrip={strip}\nslim_wheel={SLIM_WHEEL_VERSION}\n"
+    if (out.is_file() and out.stat().st_mtime >= whl.stat().st_mtime and stamp.is_file()
+            and stamp.read_text() == listed):
         return out
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
@@ -154,24 +222,42 @@ def slim_wheel(whl: Path, patterns, out_dir: Path) -> Path:
         record = next((n for n in names if n.endswith(".dist-info/RECORD")), None)
         if record is None:
             raise BuildError(f"{whl.name}: no .dist-info/RECORD in the wheel")
+        changed = {}  # member -> new bytes
         for info in kept:
+            if info.filename == record or info.is_dir():
+                continue
             data = src.read(info.filename)
+            # not the libraries auditwheel grafted into <name>.libs/: strip breaks
+            # libscipy_openblas ("ELF load command address/offset not page-aligned")
+            if strip and data[:4] == b"\x7fELF" and ".libs/" not in info.filename:
+                new = _strip_elf(data)
+                if new is not data:
+                    changed[info.filename] = new
+        for info in kept:
+            data = changed.get(info.filename)
+            if data is None:
+                data = src.read(info.filename)
             if info.filename == record:
                 rows = [r for r in csv.reader(io.StringIO(data.decode())) if r and r[0] in names]
+                for r in rows:
+                    if r[0] in changed and len(r) >= 3:
+                        r[1], r[2] = _record_hash(changed[r[0]]), str(len(changed[r[0]]))
                 buf = io.StringIO()
                 csv.writer(buf, lineterminator="\n").writerows(rows)
                 data = buf.getvalue().encode()
-            dst.writestr(info, data)
+            dst.writestr(info, data, compresslevel=9)
     os.replace(tmp, out)
+    stamp.write_text(listed)
     return out
 
 
-def bundled_wheels(wheels: list[Path], cache: Path) -> list[Path]:
-    """The wheels as bundled: those named in SLIM slimmed (slim_wheel into cache/slim/)."""
+def bundled_wheels(wheels: list[Path], cache: Path, strip: bool = False) -> list[Path]:
+    """The wheels as bundled: those named in SLIM slimmed (slim_wheel into cache/slim/), their
+    ELF libraries stripped when `strip` (linux-x64)."""
     out = []
     for whl in wheels:
-        patterns = SLIM.get(_norm(whl.name.split("-")[0]))
-        out.append(slim_wheel(whl, patterns, cache / "slim") if patterns else whl)
+        patterns = slim_patterns(whl.name.split("-")[0])
+        out.append(slim_wheel(whl, patterns, cache / "slim", strip=strip) if patterns or strip else whl)
     return out
 
 
@@ -248,7 +334,7 @@ def build(platforms=PLATFORMS, out_dir: Path = REPO / "dist", build_dir: Path = 
             raise BuildError(f"unknown platform {plat!r} (use {', '.join(PLATFORMS)})")
         log(f"{plat}:")
         wheels = bundled_wheels(fetch_wheels(plat, build_dir / "wheel-cache", offline=offline, log=log),
-                                build_dir / "wheel-cache" / plat)
+                                build_dir / "wheel-cache" / plat, strip=plat in STRIP_PLATFORMS)
         d = stage(plat, wheels, build_dir / "staging")
         validate(d)
         target = out_dir / f"{ext_id}-{version}-{plat}.zip"
