@@ -6,7 +6,8 @@
 1. cat/lion (../shared/data/sumner_cat_lion; lion = B target, cat = A source; ground truth
    lion2cat_pyfm.txt): the matching (core.matching), then the correspondence for the base
    pair: (a) spectral nearest neighbours, (b) deblurred (default: the guided map of
-   core.guided_map when the motion guide applies), (c) (b) + RHM, (d) the analogy map
+   core.guided_map when the motion guide applies), on the dense map's own base pair
+   (core.dense_base; (b') the same on the matching's base pair), (c) (b) + RHM, (d) the analogy map
    (guides off) and (e) (d) without the Laplacian regularizer (the SBC14 energy), all in
    the same run. Mean
    geodesic error / sqrt(area) (heat method, core.metrics) and the shares under 0.05 / 0.1,
@@ -108,16 +109,21 @@ def run_case(title, A, B, gt_b, gt_a, true_matches, settings, args, mesh_paths=N
     res_nn = correspond(A, B, match, settings, cache=cache, method="nearest")
     t_nn = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = correspond(A, B, match, settings, cache=cache)
+    res = correspond(A, B, match, settings, cache=cache, base="auto")
     t_full = time.perf_counter() - t0
+    res_matched = correspond(A, B, match, settings, cache=cache)
     t0 = time.perf_counter()
     res_noreg = correspond(A, B, match, settings, cache=cache, regularizer=False, guides="off")
     t_noreg = time.perf_counter() - t0
     res_analogy = correspond(A, B, match, settings, cache=cache, guides="off")
     print(f"  correspondence base pair {res.base_pair}: solve size {res.solve_size} (of k1 = {res.C.shape[0]}), "
           f"ICP {res.icp_iterations} iterations (last change {res.icp_change:.1e}), guides {res.guides or 'none'}")
+    print("  dense base pair " + str(res.dense_base_pair) + " (core.dense_base), pose-fit residuals: "
+          + ", ".join(f"{p} {v:.5f}" for p, v in res.dense_base_scores.items()) + f"; {res.timings_s['dense_base']:.1f} s "
+          "on the candidates after the first")
     evaluate("(a) spectral nearest neighbours", res_nn)
-    _, t_geo = evaluate("(b) deblurred (default)", res)
+    _, t_geo = evaluate(f"(b) deblurred (default) {tuple(res.dense_base_pair)}", res)
+    evaluate(f"(b') (b) on the matching's base {tuple(res_matched.base_pair)}", res_matched)
     if not args.skip_rhm:
         t0 = time.perf_counter()
         pm_rhm = refine_with_rhm(A.shapes[res.base_pair[0]], B.shapes[res.base_pair[1]], res.base_map, cache,

@@ -22,6 +22,8 @@ join that space, the pointwise map read there, one smoothing step over B in A's 
 poses, with the rig each bone's region carried by an affine map (core.bone_warp), and
 pieces of B mapped in mirror image mapped again; matched pairs the map does not confirm
 stop guiding it and it is built again (CHECK_ROUNDS; guides="off" keeps the analogy map).
+With base="auto" (the pipeline's) the map is built on several matched pairs and the one
+under which the matched poses fit best is kept (core.dense_base).
 Convention: C maps functions on A's base to functions on B's base; maps go from B's
 vertices to points on A (triangle of A's original faces + barycentric coordinates).
 """
@@ -70,7 +72,10 @@ class CorrespondenceResult:
     used_rig: whether skin weights guided the map; guides: the guide blocks used ("motion",
     "rig"; empty: the analogy map); guide_weights: {block: its weight in the joint space};
     guide_pairs: the matched pairs that guided it (those the map confirms:
-    core.pose_alignment.consistent_pairs)."""
+    core.pose_alignment.consistent_pairs); dense_base_pair: the pair the map was built on
+    (= base_pair), dense_base_scores {(a, b): pose-fit residual} of the candidate base pairs
+    compared and dense_base_searched (whether others than the matching's were tried), with
+    base="auto" (core.dense_base; timings_s then also has "dense_base")."""
 
     C: np.ndarray
     maps: list[PointMap]
@@ -88,6 +93,9 @@ class CorrespondenceResult:
     guides: list = field(default_factory=list)
     guide_weights: dict = field(default_factory=dict)
     guide_pairs: list = field(default_factory=list)
+    dense_base_pair: tuple = (0, 0)
+    dense_base_scores: dict = field(default_factory=dict)
+    dense_base_searched: bool = False
 
     @property
     def base_map(self) -> PointMap:
@@ -103,6 +111,9 @@ class CorrespondenceResult:
             "maps": [[int(m.source_index), int(m.target_index)] for m in self.maps],
             "used_rig": bool(self.used_rig), "guides": list(self.guides), "guide_weights": {k: float(v) for k, v in self.guide_weights.items()},
             "guide_pairs": [[int(a), int(b)] for a, b in self.guide_pairs],
+            "dense_base_pair": [int(x) for x in self.dense_base_pair],
+            "dense_base_searched": bool(self.dense_base_searched),
+            "dense_base_scores": [[int(a), int(b), float(v)] for (a, b), v in self.dense_base_scores.items()],
         }
 
 
@@ -276,7 +287,8 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
 def correspond(A: Collection, B: Collection, match, settings: MethodSettings | None = None, *,
                cache: SpectralCache | None = None, progress=None, pairs: str = "base",
                method: str = "deblurred", regularizer: bool = True,
-               denoise_rounds: int = DENOISE_ROUNDS, rig=None, guides: str = "auto") -> CorrespondenceResult:
+               denoise_rounds: int = DENOISE_ROUNDS, rig=None, guides: str = "auto",
+               base: str = "matched") -> CorrespondenceResult:
     """Dense correspondence from a MatchResult (module docstring).
 
     pairs: "base" (one map, base pair) or "all" (also one map per matched pair, composed
@@ -285,8 +297,41 @@ def correspond(A: Collection, B: Collection, match, settings: MethodSettings | N
     Reversible Harmonic Maps (core.rhm). rig: core.rig.RigFunctions of A and B (skin weights
     of corresponding bones, rows in each collection's first shape's vertex order) or None;
     guides: "auto" (the guided map when there are guides: motion over >= 3 matched pairs,
-    or the rig) or "off" (the analogy map). Raises ShapeCollError on a failed/foreign match.
+    or the rig) or "off" (the analogy map). base: "matched" (the map on the matching's base
+    pair, or the closest matched pair when that is not one) or "auto" (the dense map's own
+    base pair, core.dense_base: maps on several matched pairs, the one under which the
+    matched poses fit best kept; the result's dense_base_pair and dense_base_scores say
+    which and why). Raises ShapeCollError on a failed/foreign match.
     """
+    if base not in ("matched", "auto"):
+        raise ValueError(f"base must be 'matched' or 'auto', not {base!r}")
+    kw = dict(cache=cache, progress=progress, pairs=pairs, method=method, regularizer=regularizer,
+              denoise_rounds=denoise_rounds, rig=rig, guides=guides)
+    if base == "matched":
+        res = _correspond(A, B, match, settings, **kw)
+        res.dense_base_pair = res.base_pair
+        return res
+    from .dense_base import own_base
+
+    check_match(A, B, match)
+    settings = settings or MethodSettings()
+    t_all = time.perf_counter()
+    kw["cache"] = kw["cache"] or SpectralCache(settings.laplacian)
+    res = own_base(A, B, match, settings, kw["cache"], lambda m: _correspond(A, B, m, settings, **{**kw, "pairs": "base"}))
+    if pairs == "all":
+        t0 = time.perf_counter()
+        ia, ib = res.base_pair
+        res.maps += [map_between(A, B, res, a, b) for a, b in match.matches if (a, b) != (ia, ib)]
+        res.timings_s["compose"] = time.perf_counter() - t0
+    res.timings_s["total"] = time.perf_counter() - t_all
+    return res
+
+
+def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | None = None, *,
+                cache: SpectralCache | None = None, progress=None, pairs: str = "base",
+                method: str = "deblurred", regularizer: bool = True,
+                denoise_rounds: int = DENOISE_ROUNDS, rig=None, guides: str = "auto") -> CorrespondenceResult:
+    """correspond(..., base="matched")."""
     settings = settings or MethodSettings()
     if pairs not in ("base", "all"):
         raise ValueError(f"pairs must be 'base' or 'all', not {pairs!r}")

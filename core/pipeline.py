@@ -133,7 +133,8 @@ def run_pipeline(A: Collection, B: Collection, settings: MethodSettings | None =
     core.proxy.PROXY_ABOVE vertices: core.proxy.match_with_proxies) then correspond(...) with the same settings
     and cache (settings.refine == "rhm" adds Reversible Harmonic Maps); rig: the
     core.rig.RigFunctions of A and B when their bones correspond (None: geometry and motion
-    only), passed to correspond as the dense map's guide. settings are
+    only), passed to correspond as the dense map's guide. The dense map chooses its own base
+    pair among the matched pairs (correspond's base="auto", core.dense_base). settings are
     validated first (MethodSettings.validate), and every shape is checked to be large enough
     for the basis (collection.check_basis_size), before any work."""
     settings, cache = _prepared(settings, cache, A.shapes + B.shapes)
@@ -141,7 +142,7 @@ def run_pipeline(A: Collection, B: Collection, settings: MethodSettings | None =
     with captured_warnings() as caught:
         match = match_with_proxies(A, B, settings, cache=cache, progress=progress)
         corr = correspond(A, B, match, settings, cache=cache, progress=progress, pairs=pairs, method=method,
-                          rig=rig)
+                          rig=rig, base="auto")
     t = stage_times(match, corr, _eigenbasis_seconds(cache) - e0)
     t["total"] = time.perf_counter() - t0
     return PipelineResult("collection", match, corr, t, None, caught)

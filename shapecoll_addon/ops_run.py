@@ -128,7 +128,9 @@ def report_of(res: pipeline.PipelineResult, sample_a, sample_b, settings: Method
 
     {"mode": "collection"|"two_shape", "source", "target", "source_mode", "target_mode",
     "matches": [[source label, target label]], "match_indices": [[i, j]], "pair_distances",
-    "alignment_error", "base_pair": [source label, target label], "labels_written": bool
+    "alignment_error", "base_pair": [source label, target label] (the dense map's, = "dense_base_pair"),
+    "dense_base_searched", "dense_base_scores": [[source label, target label, pose-fit residual]]
+    (core.dense_base: the candidate base pairs compared), "labels_written": bool
     (whether pose labels apply), "core": {inner_product, inner_product_reason, dimension,
     optimality_gap, distortion}, "settings", "notes": [...], "warnings": [...],
     "time_s": {stage: seconds} (core.pipeline.STAGES + "compute")}. In two-shape mode the
@@ -147,6 +149,10 @@ def report_of(res: pipeline.PipelineResult, sample_a, sample_b, settings: Method
             "match_indices": idx, "pair_distances": dists,
             "alignment_error": float(m.alignment_error),
             "base_pair": [sample_a.labels[base[0]], sample_b.labels[base[1]]],
+            "dense_base_pair": [sample_a.labels[base[0]], sample_b.labels[base[1]]],
+            "dense_base_searched": bool(getattr(corr, "dense_base_searched", False)),
+            "dense_base_scores": [[sample_a.labels[a], sample_b.labels[b], float(v)]
+                                  for (a, b), v in getattr(corr, "dense_base_scores", {}).items()],
             "labels_written": res.mode == "collection",
             "core": {"inner_product": m.inner_product, "inner_product_reason": m.inner_product_reason,
                      "dimension": int(m.dimension), "optimality_gap": _finite(m.optimality_gap),
