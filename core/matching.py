@@ -259,6 +259,9 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     if not determined:
         notes.append(f"undetermined: {min(len(A), len(B))} shapes on the smaller side align exactly in any order "
                      f"(at least {MIN_DETERMINED} are needed); the matching is a guess, give the pairs by hand")
+    sdp = res.sdp_status
+    if "; then" in sdp or "no bound" in sdp:  # the certificate's first form did not converge
+        notes.append(f"certificate (PM-SDP): {sdp}")
     da, db = diffs(0, final_base[0]), diffs(1, final_base[1])
     timings["total"] = sum(v for k, v in timings.items())
     # the parts of "shape_differences" spent building Laplacians and eigenbases (not in "total")
@@ -289,6 +292,7 @@ def _certify(chosen: Alignment) -> None:
         else:  # keep the better rounding, with the certificate's bound
             chosen.procrustes.lower_bound = cert.lower_bound
             chosen.procrustes.gap = chosen.procrustes.objective - cert.lower_bound
+            chosen.procrustes.sdp_status = cert.sdp_status
         chosen.error = normalized_error(chosen.P, chosen.Q, chosen.procrustes)
         return
     live = [k for k, w in chosen.weights.items() if w > 0]
@@ -303,6 +307,7 @@ def _certify(chosen: Alignment) -> None:
             chosen.procrustes = result_for(chosen.P, chosen.Q, jr.assignment, pair_distances=jr.pair_distances)
     chosen.procrustes.lower_bound = cert.lower_bound
     chosen.procrustes.gap = chosen.procrustes.objective - cert.lower_bound
+    chosen.procrustes.sdp_status = cert.sdp_status
 
 
 

@@ -47,6 +47,7 @@ class ProcrustesResult:
     timings_s: dict = field(default_factory=dict)
     candidates: int = 0  # number of (i, j) pairs kept in the relaxation
     solver: str = ""
+    sdp_status: str = ""  # how the certificate's SDP ended: its form, SCS iterations and status ("" not run)
 
     @property
     def relative_gap(self) -> float:
@@ -54,6 +55,14 @@ class ProcrustesResult:
 
 
 CERTIFICATE_TIME_LIMIT_S = 120.0  # default budget of procrustes_match's SDP solves
+# The one-block form (up to 12 points) converges in ~175 SCS iterations where it converges
+# (cat/lion, X Bot -> Y Bot); on Soldier -> Michelle (12 points in 3-D) it had not in 20000.
+# It gets ONE_BLOCK_MAX_ITERS, then the per-column form is solved at FALLBACK_EPS: there 600
+# iterations (0.4 s of CPU), bound 1.58355, against 9975 iterations (5.8 s) and 1.58337 at
+# 1e-5 (Clarabel: 1.58306, "inaccurate"); the two tries had taken 4000 + 8000 iterations
+# (~17 s idle) for no bound.
+ONE_BLOCK_MAX_ITERS = 1000
+FALLBACK_EPS = 3e-5
 
 
 def orthogonal_procrustes(P: np.ndarray, Qm: np.ndarray) -> np.ndarray:
@@ -184,7 +193,7 @@ def candidate_pairs(P: np.ndarray, Q: np.ndarray, m: int, keep: np.ndarray | Non
 def sdp_relaxation(P: np.ndarray, Q: np.ndarray, allowed: np.ndarray, solver: str = "SCS",
                    eps: float = 1e-5, max_iters: int = 20000, group_size: int = 8, cross: str = "marginals",
                    time_limit_s: float | None = None,
-                   verbose: bool = False):
+                   verbose: bool = False, stats: dict | None = None):
     """Solve PM-SDP restricted to `allowed` (n1, n2) pairs.
 
     The authors' relaxation has one PSD block [[1, x_i^T, r^T], [x_i, diag x_i, Y_i],
@@ -196,7 +205,8 @@ def sdp_relaxation(P: np.ndarray, Q: np.ndarray, allowed: np.ndarray, solver: st
     dominated by the d^2 x d^2 part B) are several times fewer. group_size=1 is the
     authors' form.
 
-    Returns (lower_bound, Xrel (n2, n1), r (d^2,), Y list of (m_i, d^2), rows list)."""
+    Returns (lower_bound, Xrel (n2, n1), r (d^2,), Y list of (m_i, d^2), rows list);
+    stats (a dict), when given, gets the solver's "status" and "iterations"."""
     import cvxpy as cp
 
     d, n1 = P.shape
@@ -270,6 +280,8 @@ def sdp_relaxation(P: np.ndarray, Q: np.ndarray, allowed: np.ndarray, solver: st
         if time_limit_s is not None:
             kw["time_limit_secs"] = max(float(time_limit_s), 1.0)
     prob.solve(solver=solver, **kw)
+    if stats is not None:
+        stats.update(status=str(prob.status), iterations=int(getattr(prob.solver_stats, "num_iters", 0) or 0))
     if prob.status not in ("optimal", "optimal_inaccurate") or r.value is None:
         raise RuntimeError(f"PM-SDP relaxation failed: {prob.status}")
     Xrel = np.zeros((n2, n1))
@@ -291,7 +303,9 @@ def procrustes_match(P: np.ndarray, Q: np.ndarray, *, candidates: int = 4, certi
     to 1e-5); 13-24 points the authors' form (1; a 20-point ICT embedding converges there
     in ~10 s but not in 6000 SCS iterations grouped); above, blocks of 8 (40x40 in 8-D in
     ~300 iterations, ~4x faster than the authors' form). If SCS stops short of its
-    tolerance, the authors' form (or, from it, blocks of 8) is tried once.
+    tolerance, the authors' form (or, from it, blocks of 8) is tried once; the one-block form
+    gets ONE_BLOCK_MAX_ITERS iterations and its per-column fallback the tolerance FALLBACK_EPS.
+    sdp_status of the result says which forms ran and how each ended.
     certify: solve the SDP (lower bound, and its solution as rounding starts); when False
     only the multi-start rounding runs (lower_bound = NaN). When the solver stops before
     reaching its tolerance the bound is not trusted: lower_bound = NaN, the SDP's solution
@@ -320,13 +334,21 @@ def procrustes_match(P: np.ndarray, Q: np.ndarray, *, candidates: int = 4, certi
         allowed = candidate_pairs(P, Q, candidates, keep=best[2])
         n_cand = int(allowed.sum())
         g = group_size if group_size is not None else (n1 if n1 <= 12 else 1 if n1 <= 24 else 8)
-        lower, Xrel, r, Ys, rows = sdp_relaxation(P, Q, allowed, solver=solver, eps=eps,
-                                                  group_size=g, max_iters=max_iters, time_limit_s=time_limit_s)
+        one_block = group_size is None and 1 < g == n1  # the one-block form, with the per-column fallback
+        st: dict = {}
+        lower, Xrel, r, Ys, rows = sdp_relaxation(
+            P, Q, allowed, solver=solver, eps=eps, group_size=g, time_limit_s=time_limit_s, stats=st,
+            max_iters=min(max_iters, ONE_BLOCK_MAX_ITERS) if one_block else max_iters)
+        tries = [f"{g} column(s) per block: {st.get('status')} after {st.get('iterations')} iterations"]
         left = None if time_limit_s is None else time_limit_s - (time.perf_counter() - t0)
         if not np.isfinite(lower) and group_size is None and (left is None or left > 0.25 * time_limit_s):
             g = 8 if g == 1 else 1
-            lower, Xrel, r, Ys, rows = sdp_relaxation(P, Q, allowed, solver=solver, eps=eps,
+            e2 = max(eps, FALLBACK_EPS) if one_block else eps
+            lower, Xrel, r, Ys, rows = sdp_relaxation(P, Q, allowed, solver=solver, eps=e2, stats=st,
                                                       group_size=g, max_iters=2 * max_iters, time_limit_s=left)
+            tries.append(f"then {g} per block at tolerance {e2:g}: {st.get('status')} after "
+                         f"{st.get('iterations')} iterations")
+        sdp_status = "; ".join(tries) + ("" if np.isfinite(lower) else " (no bound)")
         timings["sdp"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         starts = []
@@ -357,7 +379,8 @@ def procrustes_match(P: np.ndarray, Q: np.ndarray, *, candidates: int = 4, certi
     X[a, np.arange(n1)] = 1.0
     dist = np.linalg.norm(R @ P - Q[:, a], axis=0)
     gap = obj - lower if certify else float("nan")
-    return ProcrustesResult(a, X, R, float(obj), lower, float(gap), dist, timings, n_cand, solver if certify else "")
+    return ProcrustesResult(a, X, R, float(obj), lower, float(gap), dist, timings, n_cand, solver if certify else "",
+                            sdp_status if certify else "")
 
 
 def normalized_error(P: np.ndarray, Q: np.ndarray, res: ProcrustesResult) -> float:

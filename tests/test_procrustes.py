@@ -77,3 +77,22 @@ def test_bad_shapes_rejected():
         procrustes_match(np.zeros((3, 5)), np.zeros((3, 4)))
     with pytest.raises(ValueError):
         procrustes_match(np.zeros((3, 5)), np.zeros((2, 6)))
+
+
+def test_a_stalling_one_block_sdp_falls_back_to_columns_and_says_so():
+    """12 noisy points in 3-D: the one-block form (<= 12 points) stops at ONE_BLOCK_MAX_ITERS
+    without converging (it needs ~2000 SCS iterations here), the per-column form at
+    FALLBACK_EPS converges and gives a bound below the rounded objective; sdp_status names
+    both tries. A clean cloud converges in one block."""
+    from core import procrustes
+
+    P, Q, _, _ = cloud_pair(12, 12, 3, 0.5, 2)
+    res = procrustes_match(P, Q)
+    assert "12 column(s) per block: optimal_inaccurate after 1000 iterations" in res.sdp_status
+    assert "then 1 per block at tolerance 3e-05: optimal after" in res.sdp_status
+    assert procrustes.ONE_BLOCK_MAX_ITERS == 1000 and procrustes.FALLBACK_EPS == 3e-5
+    scale = (P ** 2).sum() + (Q ** 2).sum()
+    assert np.isfinite(res.lower_bound) and res.lower_bound <= res.objective + 1e-4 * scale
+    P, Q, _, _ = cloud_pair(12, 12, 3, 0.02, 0)
+    res = procrustes_match(P, Q)
+    assert res.sdp_status.startswith("12 column(s) per block: optimal after") and "then" not in res.sdp_status
