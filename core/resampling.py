@@ -180,18 +180,20 @@ def decimated(vertices: np.ndarray, faces: np.ndarray, n_target: int, max_rounds
         if banned:
             cand = cand[~np.isin(rem[cand] * n + keep[cand], np.fromiter(banned, np.int64))]
         cand = cand[np.argsort(length[cand], kind="stable")]
-        locked = np.zeros(n, bool)
+        # the greedy pass in plain Python objects (numpy scalar indexing cost 3x as much)
+        locked = bytearray(n)
         acc_rem, acc_keep = [], []
-        indptr, indices = adj.indptr, adj.indices
-        for c in cand:
-            a, b = rem[c], keep[c]
+        indptr, indices = adj.indptr.tolist(), adj.indices.tolist()
+        for a, b in zip(rem[cand].tolist(), keep[cand].tolist()):
             if locked[a] or locked[b]:
                 continue
             acc_rem.append(a)
             acc_keep.append(b)
-            locked[indices[indptr[a]:indptr[a + 1]]] = True
-            locked[indices[indptr[b]:indptr[b + 1]]] = True
-            locked[a] = locked[b] = True
+            for x in indices[indptr[a]:indptr[a + 1]]:
+                locked[x] = 1
+            for x in indices[indptr[b]:indptr[b + 1]]:
+                locked[x] = 1
+            locked[a] = locked[b] = 1
             if len(acc_rem) >= need:
                 break
         if not acc_rem:
