@@ -68,6 +68,9 @@ def test_report_keys_and_the_shared_tool(embedded):
         assert r["bone_agreement"] > floor[tag] and r["bone_agreement_baseline"] > 0.63
         assert any("bones correspond" in n for n in r["notes"])
         assert any("switched off" in n for n in r["notes"]) is (tag == "norig")
+        # the bodies' low spectra disagree (core.dense_base): the dense map keeps the matching's pair
+        assert r["dense_base_pair"] == r["base_pair"] and r["dense_base_searched"] is False
+        assert [s[:2] for s in r["dense_base_scores"]] == [r["base_pair"]] and r["dense_base_scores"][0][2] > 0
         if not TOOL.exists():
             continue
         tool = _tool(run["blend"])  # prints 3 decimals
