@@ -3,6 +3,7 @@ checker-texture pictures of the carried UVs, front and back.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_characters.py \\
         [--pairs embedded,xbot_ybot,soldier_michelle] [--out out] [--no-render] [--samples 8] [--json FILE]
+        [--uv-dense-map]
 
 Pairs (tests/character_scenes.py): the embedded SlimBody -> HeavyBody (frames 1-10); Mixamo
 X Bot -> Y Bot, 12 frames of dance1 (10-285:25); three.js Soldier -> Michelle, Soldier driven
@@ -14,8 +15,14 @@ twice: with rig information (the default) and with --no-rig. Printed per run: bo
 (the report's bone_agreement: share of target vertices whose dominant bone is the partner of
 the dominant bone of the source point they map to), the rest-pose nearest-vertex baseline
 (bone_agreement_baseline), how many poses are matched right (the embedded pair's ground
-truth; the Mixamo pairs play one clip, so a frame must match itself), and the wall time; per pair also the baseline once both rest poses face the same
-way (`aligned_baseline`: Soldier's rest stands turned from Michelle's). With pictures, the source gets a checker material on its UV
+truth; the Mixamo pairs play one clip, so a frame must match itself), the wall time, and
+what a texture suffers: each batch run carries the source's render UV map (--uv), and the
+report's uv quality (core.texture_quality.texture_quality) gives the shares of the
+target's triangles collapsed and flipped, the UV stretch median and L2 relative to the
+texel density of the source island read (the source's own beside it: "src"), and whether
+the smoothed texture map (core.texture_map) was used; --uv-dense-map carries the UVs
+through the dense map as it is instead (the "before"). Per pair also the baseline once both
+rest poses face the same way (`aligned_baseline`: Soldier's rest stands turned from Michelle's). With pictures, the source gets a checker material on its UV
 map, its UVs are carried onto the target (shapecoll.transfer_uvs, the source's material
 assigned) and OUT/characters_<pair>.png shows source and target at the first sampled frame
 (the embedded target: its matching frame), front (top row) and back (bottom row). Times are under whatever load the machine has.
@@ -97,13 +104,16 @@ def _dress(obj, mat) -> None:
         ob.data.materials.append(mat)
 
 
-def run_once(pair: dict, out: Path, rig: bool) -> dict:
+def run_once(pair: dict, out: Path, rig: bool, dense_map: bool = False) -> dict:
     src, tgt = pair["source"], pair["target"]
     tag = f"{pair['name']}_{'rig' if rig else 'norig'}"
     rep = out / f"characters_{tag}.json"
-    argv = ["--source", src.name, "--target", tgt.name, "--frames", pair["frames"], "--report", str(rep)]
+    argv = ["--source", src.name, "--target", tgt.name, "--frames", pair["frames"], "--report", str(rep),
+            "--uv", _uv_name(src), "--uv-new", unique_uv_name(tgt, "shapecoll_texture")]
     if not rig:
         argv.append("--no-rig")
+    if dense_map:
+        argv.append("--uv-dense-map")
     ops_run.forget_spectral_caches()  # both runs start cold: their times compare
     t0 = time.perf_counter()
     code = batch.main(argv)
@@ -113,10 +123,22 @@ def run_once(pair: dict, out: Path, rig: bool) -> dict:
     r = json.loads(rep.read_text())
     truth = {str(a): str(b) for a, b in pair.get("matches", [])}  # default: both play one clip
     same = sum(truth.get(str(a), str(a)) == str(b) for a, b in r["matches"])
+    uv = r.get("uv") or {}
     return {"run": tag, "bone_agreement": r["bone_agreement"], "bone_agreement_baseline": r["bone_agreement_baseline"],
             "used_rig": r["used_rig"], "bone_map_size": r["bone_map_size"], "right_matches": same,
             "n_matches": len(r["matches"]), "n_vertices": [r["n_source_vertices"], r["n_target_vertices"]],
-            "time_s": round(dt, 1), "report": str(rep)}
+            "texture": uv.get("quality"), "texture_map": uv.get("texture_map"),
+            "uv_time_s": r["time_s"].get("uv_transfer"), "time_s": round(dt, 1), "report": str(rep)}
+
+
+def unique_uv_name(obj, base: str) -> str:
+    """`base`, or base.001... when a mesh of obj already has a UV map of that name."""
+    taken = {u.name for ob in _meshes(obj) for u in ob.data.uv_layers}
+    name, k = base, 0
+    while name in taken:
+        k += 1
+        name = f"{base}.{k:03d}"
+    return name
 
 
 def aligned_baseline(pair: dict) -> dict:
@@ -153,7 +175,7 @@ def aligned_baseline(pair: dict) -> dict:
     return {"baseline_aligned": float(np.mean(la[nn] == lb)), "rest_turn_deg": round(float(np.degrees(yaw)), 1)}
 
 
-def render_pair(pair: dict, out: Path, samples: int) -> str:
+def render_pair(pair: dict, out: Path, samples: int, dense_map: bool = False) -> str:
     """Checker on the source, carried onto the target through the stored map; front and back."""
     from demo.render import render_panels
     from shapecoll_addon.sampling import parse_frames
@@ -163,7 +185,8 @@ def render_pair(pair: dict, out: Path, samples: int) -> str:
     _dress(src, checker_material(uv))
     props = bpy.context.scene.shapecoll  # the operator reads the characters from the panel's fields
     props.source.object, props.target.object = src, tgt
-    res = bpy.ops.shapecoll.transfer_uvs(uv_name=uv, new_name=CHECKER_UV, assign_material=True)
+    res = bpy.ops.shapecoll.transfer_uvs(uv_name=uv, new_name=CHECKER_UV, assign_material=True,
+                                         smooth_map=not dense_map)
     if res != {"FINISHED"}:
         raise SystemExit(f"{pair['name']}: UV transfer failed")
     a, b = _meshes(src), _meshes(tgt)
@@ -172,13 +195,13 @@ def render_pair(pair: dict, out: Path, samples: int) -> str:
             ob.hide_render = True
     f = parse_frames(pair["frames"])[0]
     g = dict(pair.get("matches", [])).get(f, f)  # the target's pose matching source frame f
-    png = out / f"characters_{pair['name']}.png"
+    png = out / f"characters_{pair['name']}{'_dense_map' if dense_map else ''}.png"
     render_panels(png, [(a, f, None), (b, g, None), (a, f, None, "back"), (b, g, None, "back")], columns=2,
                   panel_size=(480, 600), samples=samples)
     return str(png)
 
 
-def bench_pair(name: str, out: Path, render: bool, samples: int) -> dict:
+def bench_pair(name: str, out: Path, render: bool, samples: int, dense_map: bool = False) -> dict:
     _fresh()
     try:
         t0 = time.perf_counter()
@@ -186,14 +209,24 @@ def bench_pair(name: str, out: Path, render: bool, samples: int) -> dict:
         built = time.perf_counter() - t0
     except FileNotFoundError as exc:
         return {"pair": name, "skipped": str(exc)}
-    res = {"pair": name, "build_s": round(built, 1), "runs": [run_once(pair, out, rig=False)]}
-    res["runs"].insert(0, run_once(pair, out, rig=True))  # the stored result is the default run's
+    res = {"pair": name, "build_s": round(built, 1), "runs": [run_once(pair, out, rig=False, dense_map=dense_map)]}
+    res["runs"].insert(0, run_once(pair, out, rig=True, dense_map=dense_map))  # the stored result is the default run's
     res.update(aligned_baseline(pair))
     if render and "failed" not in res["runs"][0]:
         t0 = time.perf_counter()
-        res["png"] = render_pair(pair, out, samples)
+        res["png"] = render_pair(pair, out, samples, dense_map)
         res["render_s"] = round(time.perf_counter() - t0, 1)
     return res
+
+
+def _texture_text(run: dict) -> str:
+    q, tm = run.get("texture"), run.get("texture_map")
+    if not q:
+        return "n/a"
+    kind = "dense" if tm is None else ("smoothed" if tm["smoothed"] else "dense (smoothing folded more)")
+    return (f"{100 * q['collapsed']:.2f}% {100 * q['flipped']:.2f}% {q['island_stretch_median']:.3f} / "
+            f"{q['island_stretch_l2']:.2f} ({q['source_island_stretch_median']:.3f} / {q['source_island_stretch_l2']:.2f}) "
+            f"[{kind}, {run['uv_time_s']} s]")
 
 
 def main(argv=None) -> int:
@@ -203,6 +236,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-render", action="store_true")
     ap.add_argument("--samples", type=int, default=8, help="Cycles samples per pixel")
     ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument("--uv-dense-map", action="store_true",
+                    help="carry the UVs through the dense map as it is (batch.py --uv-dense-map): the 'before'")
     args = ap.parse_args(argv)
     names = [n.strip() for n in args.pairs.split(",") if n.strip()]
     bad = [n for n in names if n not in BUILDERS]
@@ -210,9 +245,10 @@ def main(argv=None) -> int:
         ap.error(f"unknown pair {bad[0]!r} (use {', '.join(BUILDERS)})")
     args.out.mkdir(parents=True, exist_ok=True)
     results = []
-    print(f"{'pair':<18} {'run':<6} {'agreement':>9} {'baseline':>8} {'matched':>10} {'map':>4} {'time s':>7}")
+    print(f"{'pair':<18} {'run':<6} {'agreement':>9} {'baseline':>8} {'matched':>10} {'map':>4} {'time s':>7}  "
+          f"texture: collapsed flipped stretch median / L2 (src) [map, uv s]")
     for n in names:
-        r = bench_pair(n, args.out.resolve(), not args.no_render, args.samples)
+        r = bench_pair(n, args.out.resolve(), not args.no_render, args.samples, args.uv_dense_map)
         results.append(r)
         if "skipped" in r:
             print(f"{n:<18} skipped: {r['skipped']}")
@@ -224,7 +260,8 @@ def main(argv=None) -> int:
                 continue
             ag, bl = run["bone_agreement"], run["bone_agreement_baseline"]
             print(f"{n:<18} {kind:<6} {'n/a' if ag is None else f'{ag:.3f}':>9} {'n/a' if bl is None else f'{bl:.3f}':>8} "
-                  f"{run['right_matches']:>4}/{run['n_matches']:<5} {run['bone_map_size']:>4} {run['time_s']:>7.1f}")
+                  f"{run['right_matches']:>4}/{run['n_matches']:<5} {run['bone_map_size']:>4} {run['time_s']:>7.1f}  "
+                  f"{_texture_text(run)}")
         if r.get("baseline_aligned") is not None:
             print(f"{'':<18} rest poses turned {r['rest_turn_deg']} deg about the vertical; baseline with them facing "
                   f"the same way {r['baseline_aligned']:.3f}")

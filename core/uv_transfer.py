@@ -28,16 +28,15 @@ gives the chosen chart's own UV there: with an exact map the transfer is exact.
 
 Public API (no bpy):
     uv_islands(faces, corner_uvs, vertices=None) -> (m,) island id per face
-    closest_points_on_triangles(p, a, b, c) -> (points, barycentric)
-    project_to_surface(vertices, faces, points, ...) -> (triangles, barycentric, distances)
+    closest_points_on_triangles, project_to_surface: re-exported from core.surface_points
     chart_adjacency(faces, corner_uvs, vertices=None) -> (m, m) UV-continuous neighbours
     transfer_corner_uvs(...) -> TransferResult
-    corner_uv_errors, triangle_texel_scales, stretched_faces: measurements
+    corner_uv_errors: a measurement (triangle_texel_scales, stretched_faces: re-exported from
+        core.texture_quality, which also judges a carried map: texture_quality)
     read_obj_uv_mesh(path) -> Mesh with uvs (OBJ vt, fan-triangulated like core.mesh)
 """
 from __future__ import annotations
 
-import itertools
 import os
 from dataclasses import dataclass
 
@@ -48,6 +47,8 @@ from scipy.spatial import cKDTree
 
 from .errors import MeshError, ShapeCollError
 from .mesh import Mesh
+from .surface_points import _planar_barycentric, closest_points_on_triangles, project_to_surface  # noqa: F401 (re-exported)
+from .texture_quality import stretched_faces, triangle_texel_scales  # noqa: F401 (re-exported)
 
 UV_TOLERANCE = 1e-6  # UVs closer than this (in UV units) are "equal" at a shared corner
 WELD_TOLERANCE = 1e-7  # positions closer than this * bbox diagonal are one vertex (glTF seam splits)
@@ -147,140 +148,6 @@ def uv_islands(faces: np.ndarray, corner_uvs: np.ndarray, vertices: np.ndarray |
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     return rank[ids.ravel()]
-
-
-# --------------------------------------------------------------------------- geometry
-
-def closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray):
-    """Closest point of triangle (a, b, c) to p, row by row (all (k, 3)).
-
-    Returns (points (k, 3), barycentric (k, 3)) with points = bary @ [a, b, c]. Degenerate
-    triangles fall back to their best edge/vertex through the same region tests.
-    """
-    p, a, b, c = (np.asarray(x, float) for x in (p, a, b, c))
-    ab, ac, ap = b - a, c - a, p - a
-    d1 = np.einsum("ij,ij->i", ab, ap)
-    d2 = np.einsum("ij,ij->i", ac, ap)
-    bp = p - b
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
-    cp = p - c
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
-    k = len(p)
-    bary = np.zeros((k, 3))
-    done = np.zeros(k, bool)
-
-    def put(mask, w):
-        nonlocal done
-        mask = mask & ~done
-        bary[mask] = w[mask] if w.ndim == 2 else w
-        done |= mask
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        put((d1 <= 0) & (d2 <= 0), np.array([1.0, 0, 0]))
-        put((d3 >= 0) & (d4 <= d3), np.array([0, 1.0, 0]))
-        put((d6 >= 0) & (d5 <= d6), np.array([0, 0, 1.0]))
-        vc = d1 * d4 - d3 * d2
-        v = d1 / (d1 - d3)
-        put((vc <= 0) & (d1 >= 0) & (d3 <= 0), np.column_stack([1 - v, v, np.zeros(k)]))
-        vb = d5 * d2 - d1 * d6
-        w = d2 / (d2 - d6)
-        put((vb <= 0) & (d2 >= 0) & (d6 <= 0), np.column_stack([1 - w, np.zeros(k), w]))
-        va = d3 * d6 - d5 * d4
-        w2 = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        put((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), np.column_stack([np.zeros(k), 1 - w2, w2]))
-        denom = va + vb + vc
-        vv = vb / denom
-        ww = vc / denom
-        put(np.ones(k, bool), np.column_stack([1 - vv - ww, vv, ww]))
-    bad = ~np.isfinite(bary).all(axis=1)
-    bary[bad] = np.array([1.0, 0, 0])  # fully degenerate (zero-length) triangle: its vertex
-    pts = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
-    return pts, bary
-
-
-def _planar_barycentric(p, a, b, c):
-    """Unclamped barycentric coordinates of p projected into the plane of (a, b, c), (k, 3)."""
-    e0, e1, ep = b - a, c - a, p - a
-    d00 = np.einsum("ij,ij->i", e0, e0)
-    d01 = np.einsum("ij,ij->i", e0, e1)
-    d11 = np.einsum("ij,ij->i", e1, e1)
-    d20 = np.einsum("ij,ij->i", ep, e0)
-    d21 = np.einsum("ij,ij->i", ep, e1)
-    den = d00 * d11 - d01 * d01
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = (d11 * d20 - d01 * d21) / den
-        w = (d00 * d21 - d01 * d20) / den
-    out = np.column_stack([1 - v - w, v, w])
-    out[~np.isfinite(out).all(axis=1)] = np.nan
-    return out
-
-
-def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
-                       face_subset: np.ndarray | None = None, n_candidates: int = 8):
-    """Closest point on a triangle mesh for each query point (exact).
-
-    vertices (n, 3), faces (m, 3), points (k, 3); face_subset: optional face indices to
-    search among. A first pass over the `n_candidates` triangles with the nearest centroids
-    gives an upper bound d0 of the distance; then every triangle that can be closer (its
-    centroid within d0 + its circumradius-like radius, found with a KD-tree ball query, and
-    the few oversized triangles always) is tested exactly. Returns (triangles (k,) into
-    `faces`, barycentric (k, 3), distances (k,)).
-    """
-    v = np.asarray(vertices, float)
-    f = np.asarray(faces, np.int64)
-    pts = np.asarray(points, float).reshape(-1, 3)
-    ids = np.arange(len(f)) if face_subset is None else np.asarray(face_subset, np.int64)
-    if len(ids) == 0:
-        raise UVTransferError("project_to_surface: no triangles to project on")
-    if len(pts) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
-    tv = v[f[ids]]
-    cen = tv.mean(axis=1)
-    rad = np.linalg.norm(tv - cen[:, None], axis=2).max(axis=1)
-    tree = cKDTree(cen)
-    kc = min(n_candidates, len(ids))
-    _, cand = tree.query(pts, k=kc)
-    cand = np.asarray(cand).reshape(len(pts), kc)
-    best_d = np.full(len(pts), np.inf)
-    best_t = np.zeros(len(pts), np.int64)
-    best_b = np.zeros((len(pts), 3))
-
-    def test(qi, ti):
-        q, bb = closest_points_on_triangles(pts[qi], tv[ti, 0], tv[ti, 1], tv[ti, 2])
-        d = np.linalg.norm(q - pts[qi], axis=1)
-        # per query, the best of this batch
-        order = np.lexsort((d, qi))
-        first = order[np.r_[True, qi[order][1:] != qi[order][:-1]]]
-        qf, df = qi[first], d[first]
-        better = df < best_d[qf]
-        best_d[qf[better]] = df[better]
-        best_t[qf[better]] = ti[first][better]
-        best_b[qf[better]] = bb[first][better]
-
-    test(np.repeat(np.arange(len(pts)), kc), cand.ravel())
-    # exact pass: triangles that could still be closer than the bound. Triangles are grouped
-    # by size (radius classes a factor 2 apart), each class with its own KD-tree, so a ball
-    # query of radius d0 + (largest radius in the class) stays small.
-    open_q = np.flatnonzero(best_d > 0)
-    if len(open_q):
-        r_min = max(float(rad[rad > 0].min()) if (rad > 0).any() else 1.0, 1e-300)
-        cls = np.floor(np.log2(np.maximum(rad, r_min) / r_min)).astype(np.int64)
-        for c in np.unique(cls):
-            members = np.flatnonzero(cls == c)
-            r_c = float(rad[members].max())
-            sub_tree = tree if len(members) == len(ids) else cKDTree(cen[members])
-            lists = sub_tree.query_ball_point(pts[open_q], best_d[open_q] + r_c, return_sorted=False)
-            lens = np.fromiter((len(x) for x in lists), np.int64, len(lists))
-            if not lens.sum():
-                continue
-            qi = np.repeat(open_q, lens)
-            ti = members[np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(lens.sum()))]
-            keep = np.linalg.norm(cen[ti] - pts[qi], axis=1) - rad[ti] <= best_d[qi]
-            if keep.any():
-                test(qi[keep], ti[keep])
-    return ids[best_t], best_b, best_d
 
 
 # --------------------------------------------------------------------------- transfer
@@ -516,41 +383,6 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
     strad_after |= lo != hi
     return TransferResult(loop_uv, face_isl, before, float(strad_after.mean()), int(len(idx)), starts,
                           loop_tri, loop_p, ref_tri, resolved_faces)
-
-
-def triangle_texel_scales(vertices: np.ndarray, faces: np.ndarray, corner_uvs: np.ndarray) -> np.ndarray:
-    """(m,) UV perimeter / 3D perimeter of each triangle: UV units per unit length, locally."""
-    v = np.asarray(vertices, float)[np.asarray(faces, np.int64)]
-    uv = np.asarray(corner_uvs, float)
-    p3 = sum(np.linalg.norm(v[:, (i + 1) % 3] - v[:, i], axis=1) for i in range(3))
-    p2 = sum(np.linalg.norm(uv[:, (i + 1) % 3] - uv[:, i], axis=1) for i in range(3))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(p3 > 0, p2 / p3, 0.0)
-
-
-def stretched_faces(loop_uvs: np.ndarray, loop_starts: np.ndarray, loop_points: np.ndarray,
-                    loop_scale: np.ndarray, factor: float = 4.0) -> np.ndarray:
-    """(n_faces,) bool: target faces stretched across the texture atlas.
-
-    A face is stretched when its UV perimeter exceeds `factor` times its mapped 3D perimeter
-    times the largest texel scale among its corners' source triangles (loop_scale (n_loops,),
-    e.g. triangle_texel_scales(...)[result.loop_triangles]). Inside one chart the UV map is
-    piecewise affine, so a seam-free face stays near ratio 1; a face across a seam spans the
-    gap between two charts. loop_points (n_loops, 3): the corners' mapped points on A.
-    This check is independent of how seams were resolved."""
-    uv = np.asarray(loop_uvs, float)
-    pts = np.asarray(loop_points, float)
-    starts = np.asarray(loop_starts, np.int64)
-    n_loops = len(uv)
-    ends = np.append(starts[1:], n_loops)
-    nxt = np.arange(1, n_loops + 1)
-    nxt[ends - 1] = starts
-    face_of_loop = np.repeat(np.arange(len(starts)), ends - starts)
-    per_uv = np.bincount(face_of_loop, np.linalg.norm(uv[nxt] - uv, axis=1), minlength=len(starts))
-    per_3d = np.bincount(face_of_loop, np.linalg.norm(pts[nxt] - pts, axis=1), minlength=len(starts))
-    scale = np.zeros(len(starts))
-    np.maximum.at(scale, face_of_loop, np.broadcast_to(np.asarray(loop_scale, float), (n_loops,)))
-    return per_uv > factor * scale * per_3d + 1e-9
 
 
 # --------------------------------------------------------------------------- evaluation / IO

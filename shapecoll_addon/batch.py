@@ -3,7 +3,7 @@
     blender -b scene.blend --python-exit-code 1 --python shapecoll_addon/batch.py -- \\
         --source OBJ --target OBJ [--frames 1-40:2 | --markers | --pose-markers | --shape-keys]
         [--target-frames 5-44:2] [--static [--static-method auto|rig|modal] [--rig-poses N]]
-        [--uv UVMap [--uv-new NAME]] [--save out.blend] [--report out.json] [--k1 N --alpha A ... method settings]
+        [--uv UVMap [--uv-new NAME] [--uv-dense-map]] [--save out.blend] [--report out.json] [--k1 N --alpha A ... method settings]
 
 --frames applies to both sides unless --target-frames is given (each side is its own
 object with its own frames); --shape-keys samples every key but the basis on both sides.
@@ -21,6 +21,10 @@ given), modal analysis otherwise; the report says which ("static_method") and wh
 --uv NAME carries the source's UV map NAME onto the target through the dense map, as a new
 map named --uv-new NAME (refused when the target has it), or NAME when the target has no
 map of that name, else NAME_shapecoll made unique as Blender does (NAME_shapecoll.001...).
+The UVs go through core.texture_map's smoothed map (the dense map itself with
+--uv-dense-map); the report's "uv" holds what was written, "texture_map" (smoothed,
+folded_before, folded_after) and "quality" (core.texture_quality: collapsed, flipped,
+stretched shares of the target's triangles and the UV stretch, the source's own beside it).
 --no-rig keeps the characters' rig information (skin weights of corresponding bones, left/right
 bone names) out of the core; the bone agreement is measured either way.
 --report writes JSON: matches ([source frame or key, target frame or key]), alignment_error,
@@ -116,6 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--uv", metavar="UVMAP", help="transfer the source UV map of this name onto the target")
     p.add_argument("--uv-new", metavar="NAME", help="name of the UV map written on the target (default: the "
                    "--uv name, or NAME_shapecoll made unique when the target already has a map of that name)")
+    p.add_argument("--uv-dense-map", action="store_true",
+                   help="carry the UVs through the dense map as it is (default: through core.texture_map's smoothed map)")
     p.add_argument("--no-rig", action="store_true",
                    help="do not give the characters' skin weights and bone names to the dense map (geometry only; "
                         "the bone agreement is still reported)")
@@ -161,6 +167,7 @@ class Plan:
     use_rig: bool = True        # give rig information to the core (--no-rig: False)
     uv: str | None = None       # the source's UV map to carry over
     uv_new: str | None = None   # the name of the UV map written on the target (resolved)
+    uv_smooth: bool = True      # carry the UVs through core.texture_map (--uv-dense-map: False)
     save: str | None = None
     report: str | None = None
     notes: list = field(default_factory=list)
@@ -226,6 +233,8 @@ def _uv_names(mods, args, src, tgt, scene, errors) -> tuple:
     if not args.uv:
         if args.uv_new:
             raise errors.ShapeCollError(f"--uv-new {args.uv_new}: needs --uv (the source's UV map to carry over)")
+        if args.uv_dense_map:
+            raise errors.ShapeCollError("--uv-dense-map: needs --uv (the source's UV map to carry over)")
         return None, None
     for o in mods.sampling.character_meshes(src, scene):
         if o.data.uv_layers.get(args.uv) is None:
@@ -278,7 +287,8 @@ def validate(args, mods, context) -> Plan:
     uv, uv_new = _uv_names(mods, args, src, tgt, context.scene, errors)
     method, n_poses, notes = _static_method(mods, args, src, tgt, context, errors)
     return Plan(src, tgt, req_a, req_b, settings, static=args.static, static_method=method, rig_poses=n_poses,
-                use_rig=not args.no_rig, uv=uv, uv_new=uv_new, save=save, report=report, notes=notes)
+                use_rig=not args.no_rig, uv=uv, uv_new=uv_new, uv_smooth=not args.uv_dense_map, save=save,
+                report=report, notes=notes)
 
 
 def _static_method(mods, args, src, tgt, context, errors) -> tuple:
@@ -348,7 +358,7 @@ def write_into_scene(plan: Plan, c: Computed, mods, context) -> None:
             t0 = time.perf_counter()
             report["uv"] = _jsonable(mods.uv.transfer_uvs(context, plan.source, plan.target, plan.uv, c.pointmap,
                                                           new_name=plan.uv_new, source_sample=c.sample_a,
-                                                          target_sample=c.sample_b))
+                                                          target_sample=c.sample_b, smooth_map=plan.uv_smooth))
             report["time_s"]["uv_transfer"] = round(time.perf_counter() - t0, 3)
             report["written"]["uv_map"] = [f'bpy.data.meshes["{o.data.name}"].uv_layers["{plan.uv_new}"]'
                                            for o in mods.sampling.character_meshes(plan.target, context.scene)]

@@ -46,6 +46,9 @@ class SHAPECOLL_OT_transfer_uvs(bpy.types.Operator):
     bake: BoolProperty(name="Bake Texture", default=False,
                        description="Bake the source's texture into an image on the target's own UV map (Cycles)")
     bake_size: IntProperty(name="Bake Size", default=1024, min=64, max=8192)
+    smooth_map: BoolProperty(name="Smooth Map", default=True,
+                             description="Carry the UVs through the dense map smoothed and kept to each piece's own "
+                                         "source pieces (fewer collapsed and flipped faces); off: the dense map as it is")
 
     @classmethod
     def poll(cls, context):
@@ -73,7 +76,8 @@ class SHAPECOLL_OT_transfer_uvs(bpy.types.Operator):
                 sb = None
             out = transfer_uvs(context, src, tgt, uv_name, pointmap, new_name=self.new_name or None,
                                assign_material=self.assign_material, bake=self.bake,
-                               source_sample=sa, target_sample=sb, bake_size=self.bake_size)
+                               source_sample=sa, target_sample=sb, bake_size=self.bake_size,
+                               smooth_map=self.smooth_map)
         except ShapeCollError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

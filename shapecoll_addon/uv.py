@@ -13,7 +13,9 @@ statically, at the current frame (the same triangulation the pipeline uses).
 
 What it writes (and nothing else):
 - on every target mesh, a new UV map `new_name` (default: `uv_name`) holding per-loop UVs
-  from the seam-aware core transfer (core.uv_transfer.transfer_corner_uvs). An existing
+  from the seam-aware core transfer (core.uv_transfer.transfer_corner_uvs) through the
+  texture map (core.texture_map: the dense map smoothed, each target piece kept on the
+  source pieces it owns; the dense map itself when that folds fewer triangles). An existing
   map of that name is never overwritten: the call is refused (pass another new_name).
 - assign_material=True: the source materials used under each target polygon are appended
   to the target mesh's materials (existing ones stay in their slots) and the polygons'
@@ -38,7 +40,9 @@ import numpy as np
 import bpy
 
 from .core.errors import ShapeCollError
-from .core.uv_transfer import transfer_corner_uvs
+from .core.texture_map import texture_map
+from .core.texture_quality import texture_quality
+from .core.uv_transfer import transfer_corner_uvs, uv_islands
 
 MAX_UV_MAPS = 8  # Blender's limit per mesh
 
@@ -54,11 +58,11 @@ def _sampling():
 
 
 def _pointmap_arrays(pointmap):
-    """(triangles, barycentric, source_shape) of a stored dense map (ops_run.pointmap_of)."""
+    """(triangles, barycentric, source_shape, target_shape) of a stored dense map (ops_run.pointmap_of)."""
     if pointmap is None:
         raise UVWriteError("no dense map to carry the UVs with: run the pipeline (Match & Map) first")
     return (np.asarray(pointmap["triangles"], np.int64).ravel(), np.asarray(pointmap["barycentric"], float),
-            int(pointmap.get("source_shape", 0)))
+            int(pointmap.get("source_shape", 0)), int(pointmap.get("target_shape", 0)))
 
 
 def _part_objects(sample, role: str) -> list:
@@ -183,18 +187,25 @@ def check_transfer(context, source_obj, target_obj, uv_name, new_name=None, *, a
 
 
 def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name=None, assign_material=False,
-                 bake=False, source_sample=None, target_sample=None, bake_size: int = 1024) -> dict:
+                 bake=False, source_sample=None, target_sample=None, bake_size: int = 1024,
+                 smooth_map: bool = True) -> dict:
     """Write the source's UV map `uv_name` onto the target through `pointmap` (see module doc).
+
+    smooth_map: carry the UVs through core.texture_map.texture_map (the dense map smoothed
+    and kept to each piece's own source pieces, used when it folds fewer target triangles)
+    rather than through the dense map as it is.
 
     Returns what was written: {"uv_map", "source_uv_map", "objects", "loops", "faces",
     "straddling_before", "straddling_after", "resolved_corners", "materials",
-    "active_render", "image"}. Raises UVWriteError (scene unchanged) on bad input.
+    "active_render", "image", "texture_map": {"smoothed", "folded_before", "folded_after"},
+    "quality": core.texture_quality.texture_quality of the written UVs}. Raises
+    UVWriteError (scene unchanged) on bad input.
     """
     new_name = new_name or uv_name
     sa, sb, src_parts, tgt_parts, suv, loops, starts = check_transfer(
         context, source_obj, target_obj, uv_name, new_name, assign_material=assign_material, bake=bake,
         source_sample=source_sample, target_sample=target_sample)
-    tri, bary, shape = _pointmap_arrays(pointmap)
+    tri, bary, shape, t_shape = _pointmap_arrays(pointmap)
     if len(tri) != sb.n_vertices:
         raise UVWriteError(f"target {target_obj.name}: the dense map covers {len(tri)} vertices but the target "
                            f"has {sb.n_vertices}; run the pipeline again")
@@ -202,8 +213,16 @@ def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name
         raise UVWriteError(f"source {source_obj.name}: the dense map points at triangle {int(tri.max())} but the "
                            f"source has {len(sa.faces)}; run the pipeline again")
     pos = np.asarray(sa.positions[min(max(shape, 0), sa.n_shapes - 1)], float)
+    t_pos = np.asarray(sb.positions[min(max(t_shape, 0), sb.n_shapes - 1)], float)
+    tm = None
+    if smooth_map:
+        tm = texture_map(pos, sa.faces, t_pos, sb.faces, tri, bary)
+        tri, bary = tm.triangles, tm.barycentric
+    islands = uv_islands(sa.faces, suv, pos)
     res = transfer_corner_uvs(sa.faces, suv, tri, bary, target_loop_vertices=loops, target_loop_starts=starts,
-                              source_vertices=pos)
+                              source_vertices=pos, source_islands=islands)
+    quality = texture_quality(t_pos, sb.faces, res.loop_uvs[sb.tri_loops], pos, sa.faces, suv,
+                              res.face_triangles[sb.tri_polygon], source_islands=islands)
     mats, tri_mat = _source_materials(sa, src_parts) if (assign_material or bake) else ([], None)
     face_mat = None
     if tri_mat is not None:
@@ -259,7 +278,10 @@ def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name
             "faces": int(len(starts)), "straddling_before": res.straddling_before,
             "straddling_after": res.straddling_after, "resolved_corners": res.n_resolved_corners,
             "resolved_faces": res.resolved_faces,
-            "materials": used, "active_render": bool(assign_material), "image": image}
+            "materials": used, "active_render": bool(assign_material), "image": image,
+            "texture_map": None if tm is None else {"smoothed": tm.smoothed, "folded_before": tm.folded_before,
+                                                    "folded_after": tm.folded_after},
+            "quality": quality}
 
 
 def _uv_nodes(mat, uv_name):

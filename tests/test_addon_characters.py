@@ -100,30 +100,34 @@ def test_bodies_dense_map_is_semantically_right(bodies):
 
 
 def test_bodies_texture_survives_the_map(bodies):
-    """The source's UVs carried onto HeavyBody through the stored map (rig used) stay a
-    texture: few target triangles collapse or flip, low stretch. Measured 2026-12-16 with
-    core.bone_warp: collapsed 0.3 %, flipped 2.3 %, UV stretch median 1.17, L2 4.3 (before it:
-    4.3 %, 7.1 %, 1.47, 10.7: the torso collapsed into a few big patches; the source's own
-    UVs: median 1.02)."""
-    from shapecoll_addon.core.mesh import Mesh
-    from shapecoll_addon.core.metrics import fold_shares, uv_stretch
-    from shapecoll_addon.core.uv_transfer import transfer_corner_uvs
+    """The source's UVs carried onto HeavyBody through the stored map (rig used), as the
+    add-on writes them (uv.transfer_uvs: through core.texture_map's smoothed map), stay a
+    texture: few target triangles collapse or flip, low stretch (core.texture_quality).
+    Measured 2026-12-18: collapsed 0.36 %, flipped 1.44 %, stretch median 1.167, L2 2.99
+    relative to the source islands' texel density (the source's own: 1.010 / 1.04); through
+    the dense map as it is (smooth_map=False): 0.50 %, 2.07 %, 1.213, 4.55."""
+    from shapecoll_addon.uv import transfer_uvs
 
     bpy.ops.wm.open_mainfile(filepath=bodies["path"])
     sc = bpy.context.scene
     report, pm = store.load_result(sc)
     sa, sb = store.load_sample(sc, "source"), store.load_sample(sc, "target")
     assert report["used_rig"] and sa.uvs is not None
-    mA = Mesh(sa.positions[pm["source_shape"]].astype(float), sa.faces, name="SlimBody")
-    mB = Mesh(sb.positions[pm["target_shape"]].astype(float), sb.faces, name="HeavyBody")
-    fs = fold_shares(mA, mB, pm["triangles"], pm["barycentric"])
-    uv = transfer_corner_uvs(sa.faces, sa.uvs.astype(float), pm["triangles"], pm["barycentric"], sb.faces,
-                             source_vertices=mA.vertices).corner_uvs
-    st = uv_stretch(mB.vertices, sb.faces, uv)
-    print(f"bodies texture: collapsed {fs['collapsed']:.4f} flipped {fs['flipped']:.4f} "
-          f"stretch median {st['median']:.3f} L2 {st['l2']:.2f}")
-    assert fs["collapsed"] < 0.01 and fs["flipped"] < 0.035
-    assert st["median"] < 1.22 and st["l2"] < 5.5
+    src, tgt = bpy.data.objects["SlimBody"], bpy.data.objects["HeavyBody"]
+    out = {}
+    for smooth in (False, True):
+        out[smooth] = transfer_uvs(bpy.context, src, tgt, "UVMap", pm, new_name=f"carried_{smooth}",
+                                   source_sample=sa, target_sample=sb, smooth_map=smooth)
+        q = out[smooth]["quality"]
+        print(f"bodies texture ({'smoothed' if smooth else 'dense'} map): collapsed {q['collapsed']:.4f} "
+              f"flipped {q['flipped']:.4f} stretch median {q['island_stretch_median']:.3f} L2 "
+              f"{q['island_stretch_l2']:.2f} (source {q['source_island_stretch_median']:.3f} / "
+              f"{q['source_island_stretch_l2']:.2f}; one atlas scale: {q['stretch_median']:.3f} / {q['stretch_l2']:.2f})")
+    q, q0 = out[True]["quality"], out[False]["quality"]
+    assert out[True]["texture_map"]["smoothed"]
+    assert q["collapsed"] < 0.006 and q["flipped"] < 0.02
+    assert q["island_stretch_median"] < 1.2 and q["island_stretch_l2"] < 3.5
+    assert q["flipped"] < q0["flipped"] and q["island_stretch_l2"] < q0["island_stretch_l2"]
 
 
 @pytest.fixture(scope="module")

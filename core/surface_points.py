@@ -1,0 +1,192 @@
+"""Closest points on triangle meshes (no bpy): used to read a map's points on a surface.
+
+    closest_points_on_triangles(p, a, b, c) -> (points (k, 3), barycentric (k, 3))
+    project_to_surface(vertices, faces, points, face_subset=None) -> (triangles, barycentric, distances)
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import ShapeCollError
+
+
+class SurfaceProjectionError(ShapeCollError):
+    """Nothing to project on."""
+
+def closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray):
+    """Closest point of triangle (a, b, c) to p, row by row (all (k, 3)).
+
+    Returns (points (k, 3), barycentric (k, 3)) with points = bary @ [a, b, c]. Degenerate
+    triangles fall back to their best edge/vertex through the same region tests.
+    """
+    p, a, b, c = (np.asarray(x, float) for x in (p, a, b, c))
+    ab, ac, ap = b - a, c - a, p - a
+    d1 = np.einsum("ij,ij->i", ab, ap)
+    d2 = np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3 = np.einsum("ij,ij->i", ab, bp)
+    d4 = np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5 = np.einsum("ij,ij->i", ab, cp)
+    d6 = np.einsum("ij,ij->i", ac, cp)
+    k = len(p)
+    bary = np.zeros((k, 3))
+    done = np.zeros(k, bool)
+
+    def put(mask, w):
+        nonlocal done
+        mask = mask & ~done
+        bary[mask] = w[mask] if w.ndim == 2 else w
+        done |= mask
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        put((d1 <= 0) & (d2 <= 0), np.array([1.0, 0, 0]))
+        put((d3 >= 0) & (d4 <= d3), np.array([0, 1.0, 0]))
+        put((d6 >= 0) & (d5 <= d6), np.array([0, 0, 1.0]))
+        vc = d1 * d4 - d3 * d2
+        v = d1 / (d1 - d3)
+        put((vc <= 0) & (d1 >= 0) & (d3 <= 0), np.column_stack([1 - v, v, np.zeros(k)]))
+        vb = d5 * d2 - d1 * d6
+        w = d2 / (d2 - d6)
+        put((vb <= 0) & (d2 >= 0) & (d6 <= 0), np.column_stack([1 - w, np.zeros(k), w]))
+        va = d3 * d6 - d5 * d4
+        w2 = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        put((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), np.column_stack([np.zeros(k), 1 - w2, w2]))
+        denom = va + vb + vc
+        vv = vb / denom
+        ww = vc / denom
+        put(np.ones(k, bool), np.column_stack([1 - vv - ww, vv, ww]))
+    bad = ~np.isfinite(bary).all(axis=1)
+    bary[bad] = np.array([1.0, 0, 0])  # fully degenerate (zero-length) triangle: its vertex
+    pts = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
+    return pts, bary
+
+
+def _planar_barycentric(p, a, b, c):
+    """Unclamped barycentric coordinates of p projected into the plane of (a, b, c), (k, 3)."""
+    e0, e1, ep = b - a, c - a, p - a
+    d00 = np.einsum("ij,ij->i", e0, e0)
+    d01 = np.einsum("ij,ij->i", e0, e1)
+    d11 = np.einsum("ij,ij->i", e1, e1)
+    d20 = np.einsum("ij,ij->i", ep, e0)
+    d21 = np.einsum("ij,ij->i", ep, e1)
+    den = d00 * d11 - d01 * d01
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = (d11 * d20 - d01 * d21) / den
+        w = (d00 * d21 - d01 * d20) / den
+    out = np.column_stack([1 - v - w, v, w])
+    out[~np.isfinite(out).all(axis=1)] = np.nan
+    return out
+
+
+def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
+                       face_subset: np.ndarray | None = None, n_candidates: int = 8):
+    """Closest point on a triangle mesh for each query point (exact).
+
+    vertices (n, 3), faces (m, 3), points (k, 3); face_subset: optional face indices to
+    search among. A first pass over the `n_candidates` triangles with the nearest centroids
+    gives an upper bound d0 of the distance; then every triangle that can be closer (its
+    centroid within d0 + its circumradius-like radius, found with a KD-tree ball query, and
+    the few oversized triangles always) is tested exactly. Returns (triangles (k,) into
+    `faces`, barycentric (k, 3), distances (k,)).
+    """
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    pts = np.asarray(points, float).reshape(-1, 3)
+    ids = np.arange(len(f)) if face_subset is None else np.asarray(face_subset, np.int64)
+    if len(ids) == 0:
+        raise SurfaceProjectionError("project_to_surface: no triangles to project on")
+    if len(pts) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
+    tv = v[f[ids]]
+    cen = tv.mean(axis=1)
+    rad = np.linalg.norm(tv - cen[:, None], axis=2).max(axis=1)
+    tree = cKDTree(cen)
+    kc = min(n_candidates, len(ids))
+    _, cand = tree.query(pts, k=kc)
+    cand = np.asarray(cand).reshape(len(pts), kc)
+    best_d = np.full(len(pts), np.inf)
+    best_t = np.zeros(len(pts), np.int64)
+    best_b = np.zeros((len(pts), 3))
+
+    def test(qi, ti):
+        q, bb = closest_points_on_triangles(pts[qi], tv[ti, 0], tv[ti, 1], tv[ti, 2])
+        d = np.linalg.norm(q - pts[qi], axis=1)
+        # per query, the best of this batch
+        order = np.lexsort((d, qi))
+        first = order[np.r_[True, qi[order][1:] != qi[order][:-1]]]
+        qf, df = qi[first], d[first]
+        better = df < best_d[qf]
+        best_d[qf[better]] = df[better]
+        best_t[qf[better]] = ti[first][better]
+        best_b[qf[better]] = bb[first][better]
+
+    test(np.repeat(np.arange(len(pts)), kc), cand.ravel())
+    # exact pass: triangles that could still be closer than the bound. Triangles are grouped
+    # by size (radius classes a factor 2 apart), each class with its own KD-tree, so a ball
+    # query of radius d0 + (largest radius in the class) stays small.
+    open_q = np.flatnonzero(best_d > 0)
+    if len(open_q):
+        r_min = max(float(rad[rad > 0].min()) if (rad > 0).any() else 1.0, 1e-300)
+        cls = np.floor(np.log2(np.maximum(rad, r_min) / r_min)).astype(np.int64)
+        for c in np.unique(cls):
+            members = np.flatnonzero(cls == c)
+            r_c = float(rad[members].max())
+            sub_tree = tree if len(members) == len(ids) else cKDTree(cen[members])
+            lists = sub_tree.query_ball_point(pts[open_q], best_d[open_q] + r_c, return_sorted=False)
+            lens = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+            if not lens.sum():
+                continue
+            qi = np.repeat(open_q, lens)
+            ti = members[np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(lens.sum()))]
+            keep = np.linalg.norm(cen[ti] - pts[qi], axis=1) - rad[ti] <= best_d[qi]
+            if keep.any():
+                test(qi[keep], ti[keep])
+    return ids[best_t], best_b, best_d
+
+
+def project_facing(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray,
+                   face_subset: np.ndarray | None = None, n_candidates: int = 32, min_cos: float = 0.0):
+    """Closest point on a triangle mesh among the triangles that face the same way.
+
+    For each query point (k, 3) with a direction `normals` (k, 3), the closest point among
+    the `n_candidates` triangles (of `face_subset`, or all) with the nearest centroids whose
+    unit normal has a cosine > `min_cos` with it: a surface close to the mesh is carried onto
+    the layer it lies against, not onto the far side of a thin part. A query with no facing
+    candidate gets its exact closest point (project_to_surface). Returns (triangles (k,) into
+    `faces`, barycentric (k, 3)).
+    """
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    pts = np.asarray(points, float).reshape(-1, 3)
+    ids = np.arange(len(f)) if face_subset is None else np.asarray(face_subset, np.int64)
+    if len(ids) == 0:
+        raise SurfaceProjectionError("project_facing: no triangles to project on")
+    if len(pts) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3))
+    tv = v[f[ids]]
+    fn = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+    qn = np.asarray(normals, float).reshape(-1, 3)
+    qn = qn / np.maximum(np.linalg.norm(qn, axis=1, keepdims=True), 1e-300)
+    k = min(n_candidates, len(ids))
+    _, cand = cKDTree(tv.mean(axis=1)).query(pts, k=k)
+    cand = np.asarray(cand).reshape(len(pts), k)
+    qi = np.repeat(np.arange(len(pts)), k)
+    ti = cand.ravel()
+    q, bary = closest_points_on_triangles(pts[qi], tv[ti, 0], tv[ti, 1], tv[ti, 2])
+    d = np.linalg.norm(q - pts[qi], axis=1)
+    d[np.einsum("ij,ij->i", fn[ti], qn[qi]) <= min_cos] = np.inf
+    d = d.reshape(len(pts), k)
+    j = d.argmin(axis=1)
+    pick = np.arange(len(pts)) * k + j
+    tri = ids[ti[pick]]
+    bb = bary[pick]
+    none = ~np.isfinite(d[np.arange(len(pts)), j])
+    if none.any():
+        t2, b2, _ = project_to_surface(v, f, pts[none], face_subset=ids)
+        tri[none], bb[none] = t2, b2
+    return tri, bb

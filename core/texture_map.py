@@ -1,0 +1,185 @@
+"""The map a texture is carried through: the dense map made smooth, and coherent per piece (no bpy).
+
+    texture_map(source_vertices, source_faces, target_vertices, target_faces, triangles,
+                barycentric) -> TextureMap
+
+The dense map (for every TARGET vertex a point on the SOURCE: triangles (n_B,), barycentric
+(n_B, 3)) is judged by bone agreement, a per-vertex score; a texture also needs neighbours
+to stay neighbours. On game characters the dense map clusters (many target vertices on a
+few source points: the texture collapses), folds (flips) and tears, and pieces of the
+target land on the neighbouring piece of the source (a bot's waist on the joint sphere).
+What the texture is carried through instead, on the welded target:
+
+1. each target piece may land only on the source pieces it owns: the one most of its
+   vertices map to, plus every source piece for which it is the largest contributor (at
+   least OWN_SHARE of its vertices): a piece's stray vertices do not go to a neighbour's
+   piece, while a one-piece body still spreads over a many-piece source;
+2. the best similarity (scale, rotation, translation; area-weighted Umeyama, strays left
+   out) from the target to its mapped points;
+3. the residual displacement (mapped point - similarity image) smoothed by a screened
+   Poisson filter, (W + t L) r' = W r with the intrinsic-Delaunay Laplacian L of the target
+   (robust-laplacian), W its lumped mass but 0 at stray vertices (mapped onto a piece not
+   owned: their residual is filled in from their neighbours), t = (SMOOTHING x bounding-box
+   diagonal)^2; pieces do not exchange information (L is block-diagonal over the pieces);
+4. the smoothed points projected onto the owned pieces (core.surface_points.project_facing:
+   the nearest triangle facing the same way as the target's normal there).
+
+The result is used only when its image has fewer folded (collapsed or flipped) target
+triangles than the dense map's (core.metrics.fold_shares' test); an exact map keeps itself.
+The dense map itself (p2p npz, bone agreement) is not changed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+from scipy.sparse.linalg import splu
+
+from .errors import MeshError
+from .metrics import COLLAPSE_RATIO
+from .surface_points import project_facing
+
+SMOOTHING = 0.01  # smoothing length of the residual, times the target's bounding-box diagonal
+OWN_SHARE = 0.02  # a source piece a target piece contributes most to, with this share of its vertices
+
+
+@dataclass
+class TextureMap:
+    """triangles (n_B,), barycentric (n_B, 3): the map to carry the texture through;
+    smoothed: whether it is the smoothed map (else the dense map as given);
+    folded_before / folded_after: share of target triangles whose image is collapsed or
+    flipped under the dense map / under the smoothed one."""
+
+    triangles: np.ndarray
+    barycentric: np.ndarray
+    smoothed: bool
+    folded_before: float
+    folded_after: float
+
+
+def _weld(vertices):
+    from .uv_transfer import _position_labels
+
+    return _position_labels(vertices)
+
+
+def _pieces(n: int, faces: np.ndarray) -> np.ndarray:
+    e = np.vstack([faces[:, [0, 1]], faces[:, [1, 2]]])
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    return csgraph.connected_components(g, directed=False)[1]
+
+
+def _similarity(X: np.ndarray, Y: np.ndarray, w: np.ndarray):
+    """(s, R, t) minimizing sum w |s R x + t - y|^2 (Umeyama; R proper)."""
+    w = w / max(w.sum(), 1e-300)
+    mx, my = w @ X, w @ Y
+    Xc, Yc = X - mx, Y - my
+    U, S, Vt = np.linalg.svd((Yc * w[:, None]).T @ Xc)
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(U @ Vt)) or 1.0
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / max(w @ (Xc ** 2).sum(axis=1), 1e-300))
+    return s, R, my - s * R @ mx
+
+
+def _folded(points, faces, sv, sf, tri_of_vertex, target_area) -> np.ndarray:
+    """(m,) bool: target triangles whose image (points (n, 3) on the source) is collapsed or
+    flipped (core.metrics.fold_shares' test)."""
+    q = points[faces]
+    n_img = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+    an = np.cross(sv[sf[:, 1]] - sv[sf[:, 0]], sv[sf[:, 2]] - sv[sf[:, 0]])
+    src_area = 0.5 * np.linalg.norm(an, axis=1).sum()
+    an /= np.maximum(np.linalg.norm(an, axis=1, keepdims=True), 1e-300)
+    ref = an[tri_of_vertex[faces]].sum(axis=1)
+    img = 0.5 * np.linalg.norm(n_img, axis=1) / max(src_area, 1e-300)
+    orig = target_area / max(target_area.sum(), 1e-300)
+    valid = orig > 0
+    collapsed = valid & (img < COLLAPSE_RATIO * orig)
+    return collapsed | (valid & ~collapsed & (np.einsum("ij,ij->i", n_img, ref) < 0))
+
+
+def texture_map(source_vertices, source_faces, target_vertices, target_faces, triangles, barycentric,
+                smoothing: float = SMOOTHING) -> TextureMap:
+    """The map to carry a texture through (module doc).
+
+    source_vertices (n_A, 3), source_faces (m_A, 3): the source in the map's pose;
+    target_vertices (n_B, 3), target_faces (m_B, 3): the target in the map's pose (vertices
+    split at seams are welded here); triangles (n_B,), barycentric (n_B, 3): the dense map.
+    """
+    import robust_laplacian
+
+    sv = np.asarray(source_vertices, float)
+    sf = np.asarray(source_faces, np.int64)
+    tv = np.asarray(target_vertices, float)
+    tf = np.asarray(target_faces, np.int64)
+    tri = np.asarray(triangles, np.int64).ravel()
+    bary = np.asarray(barycentric, float)
+    if bary.shape != (len(tv), 3) or tri.shape != (len(tv),):
+        raise MeshError(f"texture_map: the map must cover the target's {len(tv)} vertices, "
+                        f"got {tri.shape} / {bary.shape}")
+    P = np.einsum("nc,ncd->nd", bary, sv[sf[tri]])
+    q0 = tv[tf]
+    t_area = 0.5 * np.linalg.norm(np.cross(q0[:, 1] - q0[:, 0], q0[:, 2] - q0[:, 0]), axis=1)
+    folded0 = _folded(P, tf, sv, sf, tri, t_area)
+    before = float(folded0.sum() / max(int((t_area > 0).sum()), 1))
+    if not folded0.any():
+        return TextureMap(tri, bary, False, before, before)
+
+    lab = _weld(tv)
+    n_w = int(lab.max()) + 1
+    first = np.full(n_w, -1)
+    first[lab[::-1]] = np.arange(len(lab))[::-1]
+    X, Pw = tv[first], P[first]
+    F = lab[tf]
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
+    L, M = robust_laplacian.mesh_laplacian(X, F)
+    m = np.asarray(M.diagonal()).ravel()
+    m = np.where(m > 0, m, max(float(m.mean()), 1e-300))  # vertices of no triangle keep their point
+
+    # target pieces and the source pieces they own
+    s_lab = _weld(sv)
+    s_piece = _pieces(int(s_lab.max()) + 1, s_lab[sf])[s_lab]
+    tri_piece = s_piece[sf[:, 0]]
+    t_piece = _pieces(n_w, F)
+    n_sp, n_tp = int(s_piece.max()) + 1, int(t_piece.max()) + 1
+    landed = tri_piece[tri[first]]  # (n_w,) source piece each welded target vertex maps to
+    W = np.zeros((n_tp, n_sp))
+    np.add.at(W, (t_piece, landed), 1.0)
+    owner = W.argmax(axis=0)
+    size = W.sum(axis=1)
+    allowed = np.zeros((n_tp, n_sp), bool)
+    for p in range(n_tp):
+        allowed[p] = (owner == p) & (W[p] >= OWN_SHARE * size[p]) & (W[p] > 0)
+        allowed[p, int(W[p].argmax())] = True
+    stray = ~allowed[t_piece, landed]  # mapped onto a piece its own piece does not own
+
+    # similarity and smoothed residual; strays weigh nothing (their residual is filled in)
+    w = np.where(stray, 0.0, m)
+    s, R, t = _similarity(X, Pw, w if w.sum() > 0 else m)
+    base = s * X @ R.T + t
+    diag = float(np.linalg.norm(X.max(0) - X.min(0)))
+    A = (sp.diags(w + 1e-9 * m) + (smoothing * diag) ** 2 * L).tocsc()
+    Q = base + splu(A).solve(w[:, None] * (Pw - base))
+
+    fn = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+    normal = np.zeros_like(X)
+    for k in range(3):
+        np.add.at(normal, F[:, k], fn)
+    normal = normal @ R.T
+    out_t = np.zeros(n_w, np.int64)
+    out_b = np.zeros((n_w, 3))
+    keys, group = np.unique(allowed, axis=0, return_inverse=True)
+    vg = np.asarray(group).ravel()[t_piece]
+    for gi, key in enumerate(keys):
+        vs = np.flatnonzero(vg == gi)
+        if len(vs):
+            subset = np.flatnonzero(key[tri_piece])
+            out_t[vs], out_b[vs] = project_facing(sv, sf, Q[vs], normal[vs], face_subset=subset)
+    ntri, nbary = out_t[lab], out_b[lab]
+    Pn = np.einsum("nc,ncd->nd", nbary, sv[sf[ntri]])
+    after = float(_folded(Pn, tf, sv, sf, ntri, t_area).sum() / max(int((t_area > 0).sum()), 1))
+    if after >= before:
+        return TextureMap(tri, bary, False, before, after)
+    return TextureMap(ntri, nbary, True, before, after)

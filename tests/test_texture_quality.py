@@ -1,0 +1,85 @@
+"""core.texture_quality and core.texture_map: what a carried texture suffers, and the smoothed
+map that carries it (synthetic meshes, no data needed)."""
+import numpy as np
+import pytest
+
+from core.metrics import vertices_as_points
+from core.mesh import Mesh
+from core.texture_map import texture_map
+from core.texture_quality import texture_quality
+from synthetic_shapes import icosphere, noisy_vertex_map
+from test_uv_transfer import cylinder
+
+
+def test_identity_transfer_has_no_defect():
+    v, f, uv = cylinder(16, 6)
+    q = texture_quality(v, f, uv, v, f, uv, np.arange(len(f)))
+    assert q["collapsed"] == q["flipped"] == q["stretched"] == 0
+    assert q["island_stretch_median"] == pytest.approx(q["source_island_stretch_median"])
+    assert 1.0 <= q["island_stretch_median"] < 1.5 and q["n_triangles"] == len(f)  # 2 pi x 2 on a 1 x 1 square
+
+
+def test_mirrored_and_collapsed_uvs_are_counted():
+    v, f, uv = cylinder(16, 6)
+    ref = np.arange(len(f))
+    mirrored = uv.copy()
+    mirrored[..., 0] = 1.0 - mirrored[..., 0]
+    assert texture_quality(v, f, mirrored, v, f, uv, ref)["flipped"] == 1.0
+    squashed = uv.copy()
+    k = len(f) // 4
+    squashed[:k] = uv[:k, :1]  # a quarter of the triangles: all three corners on one texel
+    q = texture_quality(v, f, squashed, v, f, uv, ref)
+    assert q["collapsed"] == pytest.approx(k / len(f)) and q["flipped"] == 0
+
+
+def test_mirrored_halves_of_one_island_are_not_flips():
+    """Game atlases lay the left and right halves over one another, joined at the centre
+    line: one island, two orientations. Carried as they are, nothing is flipped."""
+    v, f, uv = cylinder(16, 6)
+    folded = uv.copy()
+    folded[..., 0] = np.abs(folded[..., 0] - 0.5)
+    assert (np.sign(np.cross(folded[:, 1] - folded[:, 0], folded[:, 2] - folded[:, 0])) < 0).mean() == 0.5
+    q = texture_quality(v, f, folded, v, f, folded, np.arange(len(f)))
+    assert q["flipped"] == 0 and q["collapsed"] == 0
+
+
+def test_exact_map_is_kept():
+    m = icosphere(3)
+    tri, bary = vertices_as_points(m, np.arange(len(m.vertices)))
+    tm = texture_map(m.vertices, m.faces, 1.3 * m.vertices + [0.5, 0, 0], m.faces, tri, bary)
+    assert not tm.smoothed and tm.folded_before == 0
+    assert np.array_equal(tm.triangles, tri) and np.array_equal(tm.barycentric, bary)
+
+
+def test_noisy_map_is_unfolded_near_the_truth():
+    m = icosphere(4)
+    n = len(m.vertices)
+    noisy = noisy_vertex_map(m, np.arange(n), share=0.15, rings=2, seed=3)
+    tri, bary = vertices_as_points(m, noisy)
+    tm = texture_map(m.vertices, m.faces, m.vertices, m.faces, tri, bary)
+    assert tm.smoothed and tm.folded_before > 0.1 and tm.folded_after < 0.4 * tm.folded_before
+    pts = np.einsum("nc,ncd->nd", tm.barycentric, m.vertices[m.faces[tm.triangles]])
+    err_before = np.linalg.norm(m.vertices[noisy] - m.vertices, axis=1)
+    err_after = np.linalg.norm(pts - m.vertices, axis=1)
+    moved = noisy != np.arange(n)
+    edge = np.linalg.norm(m.vertices[m.faces[:, 1]] - m.vertices[m.faces[:, 0]], axis=1).mean()
+    assert err_after[moved].mean() < 0.65 * err_before[moved].mean()  # 0.57 measured: the noise is damped
+    assert np.median(err_after) < 0.25 * edge  # and the right part of the map barely moved
+
+
+def test_stray_vertices_stay_on_their_piece():
+    """Two separate spheres on each side; 10 % of the first target sphere's vertices map onto
+    the second source sphere. The texture map keeps the first sphere on the first."""
+    s = icosphere(3)
+    n = len(s.vertices)
+    two = Mesh(np.vstack([s.vertices, s.vertices + [2.5, 0, 0]]), np.vstack([s.faces, s.faces + n]))
+    true = np.arange(2 * n)
+    rng = np.random.default_rng(0)
+    stray = rng.choice(n, n // 10, replace=False)
+    wrong = true.copy()
+    wrong[stray] = n + rng.choice(n, len(stray))
+    tri, bary = vertices_as_points(two, wrong)
+    tm = texture_map(two.vertices, two.faces, two.vertices, two.faces, tri, bary)
+    assert tm.smoothed and tm.folded_after < tm.folded_before
+    on_first = tm.triangles < len(s.faces)
+    assert on_first[:n].all() and not on_first[n:].any()
