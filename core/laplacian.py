@@ -274,6 +274,24 @@ class SpectralCache:
             self.stats["laplacian_n"] += len(missing)
         return [self._ops[key] for key in keys]
 
+    def has_basis(self, mesh: Mesh, k: int) -> bool:
+        """Whether basis(mesh, k) is in memory or on disk already (nothing to compute)."""
+        import os
+
+        key = mesh_key(mesh)
+        b = self._bases.get(key)
+        if b is not None and b.k >= k:
+            return True
+        return bool(self.directory) and os.path.isfile(os.path.join(self.directory, f"{key}_{self.kind}.npz"))
+
+    def store(self, mesh: Mesh, op: LaplaceOperator, basis: SpectralBasis | None = None) -> None:
+        """Keep an operator (and eigenbasis) of `mesh` built elsewhere (core.operator_pool's
+        workers: the same code on the same arrays); what is cached already is kept."""
+        key = mesh_key(mesh)
+        self._ops.setdefault(key, op)
+        if basis is not None and (key not in self._bases or self._bases[key].k < basis.k):
+            self._bases[key] = SpectralBasis(basis.eigenvalues, basis.eigenvectors, self._ops[key])
+
     def basis(self, mesh: Mesh, k: int) -> SpectralBasis:
         """Eigenbasis with at least k functions; a larger cached one is sliced."""
         import os

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from .laplacian import LaplaceOperator, WeldedMesh, laplace_operator
+from .laplacian import LaplaceOperator, WeldedMesh, laplace_operator, spectral_basis
 from .mesh import Mesh
 from .progress import report
 
@@ -34,13 +34,14 @@ WORKER_STARTUP_S = 1.0  # about what a worker needs before its first operator (i
 _BOOTSTRAP = (
     "import importlib.util, sys\n"
     "core_dir, inputs, outputs, kind = sys.argv[1:5]\n"
+    "k = int(sys.argv[5]) if len(sys.argv) > 5 else None\n"
     "spec = importlib.util.spec_from_file_location('_shapecoll_core_worker', core_dir + '/__init__.py',\n"
     "                                              submodule_search_locations=[core_dir])\n"
     "pkg = importlib.util.module_from_spec(spec)\n"
     "sys.modules[spec.name] = pkg\n"
     "spec.loader.exec_module(pkg)\n"
     "from _shapecoll_core_worker.operator_pool import worker_main\n"
-    "sys.exit(worker_main(inputs, outputs, kind))\n"
+    "sys.exit(worker_main(inputs, outputs, kind, k))\n"
 )
 
 
@@ -73,20 +74,78 @@ def unpack(z) -> LaplaceOperator:
                            WeldedMesh(z["wv"], z["wf"], z["ww"], z["wk"]))
 
 
-def worker_main(inputs: str, outputs: str, kind: str) -> int:
+def worker_main(inputs: str, outputs: str, kind: str, k: int | None = None) -> int:
     """In a worker process: the operator of every mesh in `inputs` (v0, f0, v1, f1, ...),
-    written to outputs_<i>.npz (pack's arrays)."""
+    written to outputs_<i>.npz (pack's arrays); with k, also its first k eigenpairs
+    (core.laplacian.spectral_basis; arrays "evals", "evecs")."""
     with np.load(inputs) as z:
         n = len(z.files) // 2
         meshes = [Mesh(z[f"v{i}"], z[f"f{i}"], name=f"worker mesh {i}") for i in range(n)]
     for i, mesh in enumerate(meshes):
         out = f"{outputs}_{i}.npz"
-        np.savez(out + ".tmp.npz", **pack(laplace_operator(mesh, kind=kind)))
+        op = laplace_operator(mesh, kind=kind)
+        arrays = pack(op)
+        if k is not None:
+            b = spectral_basis(op, k)
+            arrays.update(evals=b.eigenvalues, evecs=b.eigenvectors)
+        np.savez(out + ".tmp.npz", **arrays)
         os.replace(out + ".tmp.npz", out)
     return 0
 
 
-def _start_worker(meshes: list[Mesh], kind: str, folder: Path, tag: str):
+class BasisPrefetch:
+    """The Laplace operator and first k eigenpairs of one mesh built in a worker process
+    while this one does something else (core.proxy lifts one collection's shape differences
+    while the other's full base shape gets its eigenbasis: the two largest factorizations of
+    a game-character run side by side). `into(cache)` waits for the worker and stores both
+    in the SpectralCache (the same arrays as built here: same code, same inputs); when the
+    worker failed nothing is stored and the cache builds them as usual. `start` returns None
+    when a worker does not pay or cannot run (one CPU, SHAPECOLL_WORKERS=1, no usable Python)."""
+
+    def __init__(self, mesh: Mesh, k: int, proc, folder, tmp):
+        self.mesh, self.k, self.proc, self.folder, self._tmp = mesh, k, proc, folder, tmp
+
+    @classmethod
+    def start(cls, mesh: Mesh, kind: str, k: int):
+        if worker_count() < 2 or not _usable_python():
+            return None
+        tmp = tempfile.TemporaryDirectory(prefix="shapecoll_basis_")
+        folder = Path(tmp.name)
+        proc = _start_worker([mesh], kind, folder, "b", k)
+        if proc is None:
+            tmp.cleanup()
+            return None
+        return cls(mesh, k, proc, folder, tmp)
+
+    def into(self, cache, timeout: float = 600.0) -> bool:
+        """Wait for the worker (at most timeout s) and store its operator and basis in `cache`
+        (the wait is counted in cache.stats["eigenbasis_s"]); True when they were stored."""
+        from .laplacian import SpectralBasis
+
+        t0 = time.perf_counter()
+        try:
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+            out = self.folder / "b_0.npz"
+            if self.proc.returncode != 0 or not out.is_file():
+                return False
+            with np.load(out) as z:
+                op = unpack(z)
+                basis = SpectralBasis(z["evals"], z["evecs"], op)
+            cache.store(self.mesh, op, basis)
+            return True
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+            self._tmp.cleanup()
+            cache.stats["eigenbasis_s"] += time.perf_counter() - t0
+
+
+def _start_worker(meshes: list[Mesh], kind: str, folder: Path, tag: str, k: int | None = None):
     """Popen of a worker building `meshes` (None when it cannot be started)."""
     inputs = folder / f"{tag}_in.npz"
     arrays = {}
@@ -99,7 +158,8 @@ def _start_worker(meshes: list[Mesh], kind: str, folder: Path, tag: str):
     kw = {"creationflags": getattr(subprocess, "CREATE_NO_WINDOW", 0)} if sys.platform == "win32" else {}
     try:
         with open(folder / f"{tag}_stderr.txt", "wb") as err:
-            return subprocess.Popen([sys.executable, "-c", _BOOTSTRAP, core_dir, str(inputs), str(folder / tag), kind],
+            return subprocess.Popen([sys.executable, "-c", _BOOTSTRAP, core_dir, str(inputs), str(folder / tag), kind]
+                                    + ([] if k is None else [str(int(k))]),
                                     env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, **kw)
     except OSError:
         return None

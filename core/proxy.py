@@ -32,8 +32,9 @@ import numpy as np
 
 from .collection import Collection
 from .functional_maps import welded_vertex_map
-from .laplacian import SpectralCache, weld_mesh
+from .laplacian import SpectralCache, mesh_key, weld_mesh
 from .mesh import Mesh
+from .operator_pool import BasisPrefetch
 from .resampling import decimated
 from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, inverse_eigenvalues
@@ -129,8 +130,16 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
     stats0 = dict(cache.stats)
     t0 = time.perf_counter()
     out = copy.copy(m)
+    prefetch = None
+    if lift and pa is not None and pb is not None:  # B's full base eigenbasis in a worker while A's is lifted
+        mb, kb = B.shapes[m.differences_b.base], m.differences_b.basis.k
+        if not cache.has_basis(mb, kb) and not cache.has_basis(A.shapes[m.differences_a.base], m.differences_a.basis.k) \
+                and mesh_key(mb) != mesh_key(A.shapes[m.differences_a.base]):
+            prefetch = BasisPrefetch.start(mb, cache.kind, kb)
     if lift and pa is not None:
         out.differences_a = lifted_differences(A, pa, m.differences_a, cache)
+    if prefetch is not None:
+        prefetch.into(cache)
     if lift and pb is not None:
         out.differences_b = lifted_differences(B, pb, m.differences_b, cache)
     t_lift = time.perf_counter() - t0

@@ -58,3 +58,26 @@ def test_worker_count_from_the_environment(monkeypatch):
     assert operator_pool.worker_count() == 3
     monkeypatch.delenv("SHAPECOLL_WORKERS")
     assert 1 <= operator_pool.worker_count() <= operator_pool.MAX_WORKERS
+
+
+def test_a_prefetched_basis_is_the_one_built_here(monkeypatch):
+    """BasisPrefetch (core.proxy's second full base shape): the worker's operator and
+    eigenpairs are the ones this process builds, bit for bit, and land in the cache; a worker
+    that fails stores nothing; no usable interpreter: no worker."""
+    from core.laplacian import spectral_basis
+
+    monkeypatch.setenv("SHAPECOLL_WORKERS", "2")
+    m = meshes(1)[0]
+    cache = SpectralCache("point_cloud")
+    job = operator_pool.BasisPrefetch.start(m, "point_cloud", 12)
+    assert job is not None and not cache.has_basis(m, 12)
+    assert job.into(cache) and cache.has_basis(m, 12) and cache.stats["eigenbasis_n"] == 0
+    here = spectral_basis(operator_pool.laplace_operator(m, kind="point_cloud"), 12)
+    got = cache.basis(m, 12)
+    assert same(got.operator, here.operator) and cache.operator(m) is got.operator
+    assert np.array_equal(got.eigenvalues, here.eigenvalues) and np.array_equal(got.eigenvectors, here.eigenvectors)
+    bad = Mesh(np.zeros((3, 3)), np.array([[0, 1, 2]]), name="flat one")
+    job = operator_pool.BasisPrefetch.start(bad, "mesh", 2)
+    assert job is not None and not job.into(cache) and not cache.has_basis(bad, 1)
+    monkeypatch.setattr(operator_pool.sys, "executable", "/nonexistent/blender")
+    assert operator_pool.BasisPrefetch.start(m, "mesh", 4) is None
