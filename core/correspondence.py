@@ -317,7 +317,9 @@ def correspond(A: Collection, B: Collection, match, settings: MethodSettings | N
     settings = settings or MethodSettings()
     t_all = time.perf_counter()
     kw["cache"] = kw["cache"] or SpectralCache(settings.laplacian)
-    res = own_base(A, B, match, settings, kw["cache"], lambda m: _correspond(A, B, m, settings, **{**kw, "pairs": "base"}))
+    motion_cache: dict = {}
+    res = own_base(A, B, match, settings, kw["cache"],
+                   lambda m: _correspond(A, B, m, settings, **{**kw, "pairs": "base"}, motion_cache=motion_cache))
     if pairs == "all":
         t0 = time.perf_counter()
         ia, ib = res.base_pair
@@ -330,8 +332,10 @@ def correspond(A: Collection, B: Collection, match, settings: MethodSettings | N
 def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | None = None, *,
                 cache: SpectralCache | None = None, progress=None, pairs: str = "base",
                 method: str = "deblurred", regularizer: bool = True,
-                denoise_rounds: int = DENOISE_ROUNDS, rig=None, guides: str = "auto") -> CorrespondenceResult:
-    """correspond(..., base="matched")."""
+                denoise_rounds: int = DENOISE_ROUNDS, rig=None, guides: str = "auto",
+                motion_cache: dict | None = None) -> CorrespondenceResult:
+    """correspond(..., base="matched"); motion_cache: core.guides.cached_motion's (the
+    candidate base pairs of core.dense_base share one)."""
     settings = settings or MethodSettings()
     if pairs not in ("base", "all"):
         raise ValueError(f"pairs must be 'base' or 'all', not {pairs!r}")
@@ -358,7 +362,8 @@ def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | 
         da, db = match.differences_a, match.differences_b
         weights = block_weights(da.basis.eigenvalues, db.basis.eigenvalues)
         guide_pairs = [tuple(int(x) for x in p) for p in match.matches]
-        g = correspondence_guides(A, B, guide_pairs, (ia, ib), vertex_mass(da.basis), rig, weights=weights)
+        g = correspondence_guides(A, B, guide_pairs, (ia, ib), vertex_mass(da.basis), rig, weights=weights,
+                                  motion_cache=motion_cache)
         t_guides = time.perf_counter() - t0
     if g is not None:
         from .pose_alignment import consistent_pairs
@@ -373,7 +378,7 @@ def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | 
             g2 = None
             if kept != guide_pairs:
                 g2 = correspondence_guides(A, B, kept, (ia, ib), vertex_mass(match.differences_a.basis), rig,
-                                           weights=weights)
+                                           weights=weights, motion_cache=motion_cache)
             t_guides += time.perf_counter() - t0
             if g2 is None:
                 break

@@ -94,20 +94,50 @@ def _rms(x: np.ndarray, mass: np.ndarray) -> float:
     return float(np.sqrt(np.sum(mass * np.sum(x * x, axis=1)) / max(float(mass.sum()), 1e-300)))
 
 
+def _same_vertices(col: Collection, b0: int, b1: int) -> bool:
+    """Whether shapes b0 and b1 of col have the same faces, the identity intra-map and the
+    same welding (core.laplacian.weld_mesh): a motion descriptor at one is the one at the other."""
+    from .laplacian import weld_mesh
+
+    m0, m1 = col.shapes[b0], col.shapes[b1]
+    if not (m0.same_topology(m1) and np.array_equal(col.map_between(b0, b1), np.arange(m0.n_vertices))):
+        return False
+    w0, w1 = weld_mesh(m0), weld_mesh(m1)
+    return np.array_equal(w0.weld, w1.weld) and np.array_equal(w0.faces, w1.faces)
+
+
+def cached_motion(col: Collection, shapes, base: int, cache: dict | None) -> np.ndarray:
+    """core.motion.motion_descriptor(col, shapes, base), reused from `cache` ({}: filled
+    here; None: no reuse) when it holds the descriptor of the same shapes at a base with the
+    same vertices (_same_vertices): the same numbers bit for bit, computed once for the
+    dense map's candidate base pairs (core.dense_base)."""
+    if cache is None:
+        return motion_descriptor(col, shapes, base)
+    key = (id(col), tuple(int(s) for s in shapes))
+    for b0, d in cache.get(key, []):
+        if b0 == base or _same_vertices(col, b0, base):
+            return d
+    d = motion_descriptor(col, shapes, base)
+    cache.setdefault(key, []).append((base, d))
+    return d
+
+
 def correspondence_guides(A: Collection, B: Collection, pairs, base_pair, mass_A: np.ndarray,
-                          rig=None, motion: bool = True, weights: dict | None = None) -> Guides | None:
+                          rig=None, motion: bool = True, weights: dict | None = None,
+                          motion_cache: dict | None = None) -> Guides | None:
     """The guides of the dense map for the matched `pairs` [(a, b)] with base pair
     (ia, ib): the motion block when motion is on, there are at least MIN_MOTION_PAIRS pairs
     and both sides' median patch rotation reaches MIN_MOTION_ANGLE, the rig block when `rig`
     (core.rig.RigFunctions) is given. mass_A (n_A,): area per vertex of A's base shape
-    (for the scaling); weights: per block (default BLOCK_WEIGHTS). None when there is no block."""
+    (for the scaling); weights: per block (default BLOCK_WEIGHTS); motion_cache: a dict the
+    motion descriptors are reused from (cached_motion; None: computed). None when there is no block."""
     ia, ib = (int(x) for x in base_pair)
     pairs = [(int(a), int(b)) for a, b in pairs]
     blocks_a, blocks_b, names = [], [], []
     if motion and len(pairs) >= MIN_MOTION_PAIRS:
         use = [pairs[i] for i in frames_used(len(pairs))]
-        ma = motion_descriptor(A, [a for a, _ in use], ia)
-        mb = motion_descriptor(B, [b for _, b in use], ib)
+        ma = cached_motion(A, [a for a, _ in use], ia, motion_cache)
+        mb = cached_motion(B, [b for _, b in use], ib, motion_cache)
         if min(float(np.median(ma)), float(np.median(mb))) >= MIN_MOTION_ANGLE:
             blocks_a.append(ma)
             blocks_b.append(mb)
