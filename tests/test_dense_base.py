@@ -55,10 +55,11 @@ def test_pose_fit_residual_is_zero_for_the_true_map_and_large_for_a_wrong_one():
     assert dense_base.pose_fit_residual(A, B, (0, 0), tri, bc, [(0, 1), (1, 0), (2, 3), (3, 2)]) > 100 * right + 1e-4
 
 
-def _scored(A_dir: Path, res, gt_file: Path) -> float:
+def _scored(A, res, gt_file: Path) -> float:
+    """score_p2p.py's mean on the OBJ file of A's base shape (Mesh.name: the file read)."""
     from evaluation.p2p import run_score_p2p
 
-    out = run_score_p2p(str(sorted(A_dir.iterdir())[res.base_pair[0]]), res.base_map, str(gt_file))
+    out = run_score_p2p(str(A.shapes[res.base_pair[0]].name), res.base_map, str(gt_file))
     if out is None:
         pytest.skip("../shared/tools/score_p2p.py not found")
     return out[0]
@@ -79,7 +80,8 @@ def test_lion_to_cat_on_its_own_base_pair_meets_the_clean_mesh_goal():
     assert tuple(res.base_pair) == tuple(res.dense_base_pair) == min(scores, key=scores.get)
     j = res.to_json()
     assert j["dense_base_pair"] == list(res.base_pair) and len(j["dense_base_scores"]) == len(scores)
-    e = _scored(d / "cat-poses", res, d / "lion2cat_pyfm.txt")
+    assert Path(A.shapes[res.base_pair[0]].name).is_file()
+    e = _scored(A, res, d / "lion2cat_pyfm.txt")
     print(f"lion -> cat: dense base {res.dense_base_pair}, scores {scores}, score_p2p {e:.4f}")
     assert e <= 0.0213, (e, scores)
 
