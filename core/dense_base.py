@@ -35,10 +35,11 @@ MAX_VERTICES = 12000  # above this on either base shape only the matching's base
 SAMPLES = 4000  # B vertices the residual is measured on (seeded)
 
 
-def candidate_pairs(match, n_max: int = MAX_CANDIDATES) -> list[tuple[int, int]]:
+def candidate_pairs(match, n_max: int | None = None) -> list[tuple[int, int]]:
     """The matching's base pair first (when it is a matched pair), then the other matched
     pairs by increasing pair distance (match order when the distances are missing), at most
-    n_max in all."""
+    n_max (None: MAX_CANDIDATES) in all."""
+    n_max = MAX_CANDIDATES if n_max is None else n_max
     pairs = [tuple(int(x) for x in p) for p in match.matches]
     dist = list(getattr(match, "pair_distances", []) or [])
     order = np.argsort(dist, kind="stable") if len(dist) == len(pairs) else np.arange(len(pairs))
