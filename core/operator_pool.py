@@ -171,6 +171,19 @@ def _usable_python() -> bool:
     return exe.startswith("python")
 
 
+def split_shares(jobs: list, n_proc: int, per_op: float, startup: float | None = None) -> list[list]:
+    """jobs split into n_proc shares, the first this process's: a worker starts `startup`
+    seconds late (WORKER_STARTUP_S), so it gets that much less work and all end together
+    (X Bot -> Y Bot's 23 remaining proxy operators of ~0.2 s on 2 processes: 14 here, 9 in the
+    worker, against 11 / 12 evenly: ~3.4 -> ~2.8 s idle); every worker gets at least one."""
+    startup = WORKER_STARTUP_S if startup is None else startup
+    n_w = n_proc - 1
+    per_worker = (len(jobs) - startup / max(per_op, 1e-9)) / n_proc
+    per_worker = int(min(max(1, round(per_worker)), len(jobs) // n_proc))
+    own = len(jobs) - n_w * per_worker
+    return [jobs[:own]] + [jobs[own + j * per_worker:own + (j + 1) * per_worker] for j in range(n_w)]
+
+
 def build_operators(meshes: list[Mesh], kind: str = "auto", workers: int | None = None, progress=None,
                     stage: str = "Laplacians") -> list[LaplaceOperator]:
     """[laplace_operator(m, kind) for m in meshes], shared with worker processes when that
@@ -192,7 +205,7 @@ def build_operators(meshes: list[Mesh], kind: str = "auto", workers: int | None 
             ops[i] = laplace_operator(meshes[i], kind=kind)
             report(progress, stage, (i + 1) / n)
         return ops
-    shares = [rest[j::n_proc] for j in range(n_proc)]
+    shares = split_shares(rest, n_proc, per_op)
     with tempfile.TemporaryDirectory(prefix="shapecoll_ops_") as tmp:
         folder = Path(tmp)
         procs = [(f"w{j}", _start_worker([meshes[i] for i in share], kind, folder, f"w{j}"), share)

@@ -81,3 +81,14 @@ def test_a_prefetched_basis_is_the_one_built_here(monkeypatch):
     assert job is not None and not job.into(cache) and not cache.has_basis(bad, 1)
     monkeypatch.setattr(operator_pool.sys, "executable", "/nonexistent/blender")
     assert operator_pool.BasisPrefetch.start(m, "mesh", 4) is None
+
+
+def test_shares_give_the_late_starting_workers_less():
+    """split_shares: every job once, in order; a worker's share is smaller by about its
+    start-up time (in operators), at least one job each."""
+    for n, procs, per_op in ((23, 2, 0.2), (23, 4, 0.2), (4, 3, 0.001), (40, 3, 1.0)):
+        sh = operator_pool.split_shares(list(range(n)), procs, per_op, startup=1.0)
+        assert sum(sh, []) == list(range(n)) and len(sh) == procs and all(len(s) >= 1 for s in sh)
+        if per_op >= 0.2:
+            assert abs(len(sh[0]) * per_op - (1.0 + len(sh[1]) * per_op)) <= per_op * procs
+    assert [len(s) for s in operator_pool.split_shares(list(range(23)), 2, 0.2, startup=1.0)] == [14, 9]
