@@ -117,6 +117,13 @@ class BasisPrefetch:
             return None
         return cls(mesh, k, proc, folder, tmp)
 
+    def cancel(self) -> None:
+        """Stop the worker and drop its files (the caller failed or was cancelled meanwhile)."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self._tmp.cleanup()
+
     def into(self, cache, timeout: float = 600.0) -> bool:
         """Wait for the worker (at most timeout s) and store its operator and basis in `cache`
         (the wait is counted in cache.stats["eigenbasis_s"]); True when they were stored."""

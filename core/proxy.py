@@ -136,8 +136,13 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
         if not cache.has_basis(mb, kb) and not cache.has_basis(A.shapes[m.differences_a.base], m.differences_a.basis.k) \
                 and mesh_key(mb) != mesh_key(A.shapes[m.differences_a.base]):
             prefetch = BasisPrefetch.start(mb, cache.kind, kb)
-    if lift and pa is not None:
-        out.differences_a = lifted_differences(A, pa, m.differences_a, cache)
+    try:
+        if lift and pa is not None:
+            out.differences_a = lifted_differences(A, pa, m.differences_a, cache)
+    except BaseException:  # a failure or a cancel (progress) stops the worker too
+        if prefetch is not None:
+            prefetch.cancel()
+        raise
     if prefetch is not None:
         prefetch.into(cache)
     if lift and pb is not None:

@@ -79,6 +79,9 @@ def test_a_prefetched_basis_is_the_one_built_here(monkeypatch):
     bad = Mesh(np.zeros((3, 3)), np.array([[0, 1, 2]]), name="flat one")
     job = operator_pool.BasisPrefetch.start(bad, "mesh", 2)
     assert job is not None and not job.into(cache) and not cache.has_basis(bad, 1)
+    job = operator_pool.BasisPrefetch.start(m, "mesh", 4)
+    job.cancel()
+    assert job.proc.poll() is not None and not job.folder.exists()
     monkeypatch.setattr(operator_pool.sys, "executable", "/nonexistent/blender")
     assert operator_pool.BasisPrefetch.start(m, "mesh", 4) is None
 
