@@ -224,7 +224,8 @@ def _texture_text(run: dict) -> str:
     if not q:
         return "n/a"
     kind = "dense" if tm is None else ("smoothed" if tm["smoothed"] else "dense (smoothing folded more)")
-    return (f"{100 * q['collapsed']:.2f}% {100 * q['flipped']:.2f}% {q['island_stretch_median']:.3f} / "
+    return (f"{100 * q['collapsed']:.2f}% {100 * q['flipped']:.2f}% (area {100 * q['flipped_area']:.1f}%) "
+            f"{q['island_stretch_median']:.3f} / "
             f"{q['island_stretch_l2']:.2f} ({q['source_island_stretch_median']:.3f} / {q['source_island_stretch_l2']:.2f}) "
             f"[{kind}, {run['uv_time_s']} s]")
 
@@ -246,7 +247,7 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     results = []
     print(f"{'pair':<18} {'run':<6} {'agreement':>9} {'baseline':>8} {'matched':>10} {'map':>4} {'time s':>7}  "
-          f"texture: collapsed flipped stretch median / L2 (src) [map, uv s]")
+          f"texture: collapsed flipped (flipped area) stretch median / L2 (src) [map, uv s]")
     for n in names:
         r = bench_pair(n, args.out.resolve(), not args.no_render, args.samples, args.uv_dense_map)
         results.append(r)

@@ -10,18 +10,21 @@ few source points: the texture collapses), folds (flips) and tears, and pieces o
 target land on the neighbouring piece of the source (a bot's waist on the joint sphere).
 What the texture is carried through instead, on the welded target:
 
-1. each target piece may land only on the source pieces it owns: the one most of its
+1. a large region whose image is mirrored (flipped triangles, connected, >= MIRRORED of the
+   area: Soldier -> Michelle's right shin, 10 % of her surface, 70 % flipped) is replaced by
+   the best proper similarity of its vertices onto their images;
+2. each target piece may land only on the source pieces it owns: the one most of its
    vertices map to, plus every source piece for which it is the largest contributor (at
    least OWN_SHARE of its vertices): a piece's stray vertices do not go to a neighbour's
    piece, while a one-piece body still spreads over a many-piece source;
-2. the best similarity (scale, rotation, translation; area-weighted Umeyama, strays left
+3. the best similarity (scale, rotation, translation; area-weighted Umeyama, strays left
    out) from the target to its mapped points;
-3. the residual displacement (mapped point - similarity image) smoothed by a screened
+4. the residual displacement (mapped point - similarity image) smoothed by a screened
    Poisson filter, (W + t L) r' = W r with the intrinsic-Delaunay Laplacian L of the target
    (robust-laplacian), W its lumped mass but 0 at stray vertices (mapped onto a piece not
    owned: their residual is filled in from their neighbours), t = (SMOOTHING x bounding-box
    diagonal)^2; pieces do not exchange information (L is block-diagonal over the pieces);
-4. the smoothed points projected onto the owned pieces (core.surface_points.project_facing:
+5. the smoothed points projected onto the owned pieces (core.surface_points.project_facing:
    the nearest triangle facing the same way as the target's normal there).
 
 The result is used only when its image has fewer folded (collapsed or flipped) target
@@ -43,6 +46,8 @@ from .surface_points import project_facing
 
 SMOOTHING = 0.01  # smoothing length of the residual, times the target's bounding-box diagonal
 OWN_SHARE = 0.02  # a source piece a target piece contributes most to, with this share of its vertices
+MIRRORED = 0.03  # a vertex-connected region of flipped images holding this share of the area is a mirror
+MIRROR_RINGS = 3  # rings of right vertices around a mirrored region that its proper fit also reads
 
 
 @dataclass
@@ -87,6 +92,12 @@ def _similarity(X: np.ndarray, Y: np.ndarray, w: np.ndarray):
 def _folded(points, faces, sv, sf, tri_of_vertex, target_area) -> np.ndarray:
     """(m,) bool: target triangles whose image (points (n, 3) on the source) is collapsed or
     flipped (core.metrics.fold_shares' test)."""
+    collapsed, flipped = _fold_flags(points, faces, sv, sf, tri_of_vertex, target_area)
+    return collapsed | flipped
+
+
+def _fold_flags(points, faces, sv, sf, tri_of_vertex, target_area):
+    """((m,) collapsed, (m,) flipped) of the target triangles' images (_folded)."""
     q = points[faces]
     n_img = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
     an = np.cross(sv[sf[:, 1]] - sv[sf[:, 0]], sv[sf[:, 2]] - sv[sf[:, 0]])
@@ -97,7 +108,44 @@ def _folded(points, faces, sv, sf, tri_of_vertex, target_area) -> np.ndarray:
     orig = target_area / max(target_area.sum(), 1e-300)
     valid = orig > 0
     collapsed = valid & (img < COLLAPSE_RATIO * orig)
-    return collapsed | (valid & ~collapsed & (np.einsum("ij,ij->i", n_img, ref) < 0))
+    return collapsed, valid & ~collapsed & (np.einsum("ij,ij->i", n_img, ref) < 0)
+
+
+def _unmirror(X, Pw, F, flipped, area, min_share):
+    """Pw with each large mirrored region (a vertex-connected set of flipped image triangles
+    holding at least `min_share` of the area; folds are small, a mirrored limb is not)
+    replaced by the best proper similarity onto their images of its vertices and of
+    MIRROR_RINGS rings of vertices around it (weighted as much as the region): a map that
+    mirrors a limb is smooth, so smoothing keeps it; a rotation cannot mirror, and the ring
+    picks the turn about a round limb's axis that joins the limb to its surroundings. Returns (new Pw, (n,) bool: the vertices
+    replaced)."""
+    n = len(X)
+    out = Pw.copy()
+    done = np.zeros(n, bool)
+    ff = np.flatnonzero(flipped)
+    if not len(ff):
+        return out, done
+    g = sp.coo_matrix((np.ones(3 * len(ff)), (np.repeat(np.arange(len(ff)), 3), F[ff].ravel())),
+                      shape=(len(ff), n)).tocsr()
+    _, comp = csgraph.connected_components(g @ g.T, directed=False)
+    tot = max(float(area.sum()), 1e-300)
+    vf = sp.coo_matrix((np.ones(3 * len(F)), (F.ravel(), np.repeat(np.arange(len(F)), 3))), shape=(n, len(F))).tocsr()
+    for c in np.flatnonzero(np.bincount(comp, area[ff]) >= min_share * tot):
+        vs = np.unique(F[ff[comp == c]])
+        # the fit also reads MIRROR_RINGS rings of right vertices around the region: they
+        # choose among the rotations a round limb allows the one that joins its surroundings
+        near = np.zeros(n, bool)
+        near[vs] = True
+        for _ in range(MIRROR_RINGS):
+            near[np.unique(F[np.flatnonzero(vf[near].sum(axis=0).A1 > 0)])] = True
+        ring = near.copy()
+        ring[vs] = False
+        fit = np.flatnonzero(near)
+        wt = np.where(ring[fit], max(len(vs) / max(int(ring.sum()), 1), 1.0), 1.0)
+        sc, R, t = _similarity(X[fit], Pw[fit], wt)
+        out[vs] = sc * X[vs] @ R.T + t
+        done[vs] = True
+    return out, done
 
 
 def texture_map(source_vertices, source_faces, target_vertices, target_faces, triangles, barycentric,
@@ -154,6 +202,11 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
         allowed[p] = (owner == p) & (W[p] >= OWN_SHARE * size[p]) & (W[p] > 0)
         allowed[p, int(W[p].argmax())] = True
     stray = ~allowed[t_piece, landed]  # mapped onto a piece its own piece does not own
+
+    # large mirrored regions turned back (their images become a proper similarity's)
+    ta = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    Pw, unmirrored = _unmirror(X, Pw, F, _fold_flags(Pw, F, sv, sf, tri[first], ta)[1], ta, MIRRORED)
+    stray &= ~unmirrored
 
     # similarity and smoothed residual; strays weigh nothing (their residual is filled in)
     w = np.where(stray, 0.0, m)

@@ -113,7 +113,8 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
     atlases do). "collapsed" uses the same island density for the fair UV area. The
     source's own UVs are measured the same way ("source_..." keys) for reference.
 
-    Returns {"collapsed", "flipped", "stretched", "island_stretch_median", "island_stretch_l2",
+    Returns {"collapsed", "flipped", "collapsed_area", "flipped_area" (the same as shares of
+    the target's area), "stretched", "island_stretch_median", "island_stretch_l2",
     "stretch_median", "stretch_l2", "source_island_stretch_median", "source_island_stretch_l2",
     "source_stretch_median", "source_stretch_l2", "n_triangles"}.
     """
@@ -147,7 +148,9 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
     s_med, s_l2n = _median_l2(s_l2, s_a3, (s_a3 > 0) & ~s_col)
     st = uv_stretch(v, f, uv, collapse_ratio)
     ss = uv_stretch(sv, sf, suv, collapse_ratio)
+    tot = max(float(a3[has].sum()), 1e-300)
     return {"collapsed": float(collapsed.sum() / n), "flipped": float(flipped.sum() / n),
+            "collapsed_area": float(a3[collapsed].sum() / tot), "flipped_area": float(a3[flipped].sum() / tot),
             "stretched": float(stretched.sum() / n), "island_stretch_median": med, "island_stretch_l2": l2n,
             "stretch_median": st["median"], "stretch_l2": st["l2"],
             "source_island_stretch_median": s_med, "source_island_stretch_l2": s_l2n,

@@ -6,6 +6,7 @@ import pytest
 from core.metrics import vertices_as_points
 from core.mesh import Mesh
 from core.texture_map import texture_map
+from core.surface_points import project_to_surface
 from core.texture_quality import texture_quality
 from synthetic_shapes import icosphere, noisy_vertex_map
 from test_uv_transfer import cylinder
@@ -83,3 +84,16 @@ def test_stray_vertices_stay_on_their_piece():
     assert tm.smoothed and tm.folded_after < tm.folded_before
     on_first = tm.triangles < len(s.faces)
     assert on_first[:n].all() and not on_first[n:].any()
+
+
+def test_mirrored_region_is_turned_back():
+    """The map mirrors the top cap of a sphere (x -> -x above z = 0.3, a quarter of the
+    surface): smooth, so smoothing alone keeps it; the texture map turns it back."""
+    m = icosphere(4)
+    v = m.vertices
+    cap = v[:, 2] > 0.3
+    img = v.copy()
+    img[cap, 0] *= -1
+    tri, bary, _ = project_to_surface(v, m.faces, img)
+    tm = texture_map(v, m.faces, v, m.faces, tri, bary)
+    assert tm.smoothed and tm.folded_before > 0.2 and tm.folded_after < 0.05
