@@ -11,8 +11,9 @@ target land on the neighbouring piece of the source (a bot's waist on the joint 
 What the texture is carried through instead, on the welded target:
 
 1. a large region whose image is mirrored (flipped triangles, connected, >= MIRRORED of the
-   area: Soldier -> Michelle's right shin, 10 % of her surface, 70 % flipped) is replaced by
-   the best proper similarity of its vertices onto their images;
+   area: Soldier -> Michelle's right shin, 10 % of her surface, 70 % flipped) gets the best
+   proper similarity of its vertices onto their images instead, when after steps 3-5 that
+   folds (collapses or flips) less of its area than the smoothed images do;
 2. each target piece may land only on the source pieces it owns: the one most of its
    vertices map to, plus every source piece for which it is the largest contributor (at
    least OWN_SHARE of its vertices): a piece's stray vertices do not go to a neighbour's
@@ -117,14 +118,14 @@ def _unmirror(X, Pw, F, flipped, area, min_share):
     replaced by the best proper similarity onto their images of its vertices and of
     MIRROR_RINGS rings of vertices around it (weighted as much as the region): a map that
     mirrors a limb is smooth, so smoothing keeps it; a rotation cannot mirror, and the ring
-    picks the turn about a round limb's axis that joins the limb to its surroundings. Returns (new Pw, (n,) bool: the vertices
-    replaced)."""
+    picks the turn about a round limb's axis that joins the limb to its surroundings. Returns
+    (new Pw, [indices of each region's vertices and rings])."""
     n = len(X)
     out = Pw.copy()
-    done = np.zeros(n, bool)
+    regions = []
     ff = np.flatnonzero(flipped)
     if not len(ff):
-        return out, done
+        return out, regions
     g = sp.coo_matrix((np.ones(3 * len(ff)), (np.repeat(np.arange(len(ff)), 3), F[ff].ravel())),
                       shape=(len(ff), n)).tocsr()
     _, comp = csgraph.connected_components(g @ g.T, directed=False)
@@ -144,8 +145,8 @@ def _unmirror(X, Pw, F, flipped, area, min_share):
         wt = np.where(ring[fit], max(len(vs) / max(int(ring.sum()), 1), 1.0), 1.0)
         sc, R, t = _similarity(X[fit], Pw[fit], wt)
         out[vs] = sc * X[vs] @ R.T + t
-        done[vs] = True
-    return out, done
+        regions.append(fit)
+    return out, regions
 
 
 def texture_map(source_vertices, source_faces, target_vertices, target_faces, triangles, barycentric,
@@ -203,33 +204,49 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
         allowed[p, int(W[p].argmax())] = True
     stray = ~allowed[t_piece, landed]  # mapped onto a piece its own piece does not own
 
-    # large mirrored regions turned back (their images become a proper similarity's)
-    ta = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
-    Pw, unmirrored = _unmirror(X, Pw, F, _fold_flags(Pw, F, sv, sf, tri[first], ta)[1], ta, MIRRORED)
-    stray &= ~unmirrored
-
     # similarity and smoothed residual; strays weigh nothing (their residual is filled in)
     w = np.where(stray, 0.0, m)
     s, R, t = _similarity(X, Pw, w if w.sum() > 0 else m)
     base = s * X @ R.T + t
     diag = float(np.linalg.norm(X.max(0) - X.min(0)))
-    A = (sp.diags(w + 1e-9 * m) + (smoothing * diag) ** 2 * L).tocsc()
-    Q = base + splu(A).solve(w[:, None] * (Pw - base))
+    lu = splu((sp.diags(w + 1e-9 * m) + (smoothing * diag) ** 2 * L).tocsc())
+    Q = base + lu.solve(w[:, None] * (Pw - base))
 
     fn = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
     normal = np.zeros_like(X)
     for k in range(3):
         np.add.at(normal, F[:, k], fn)
     normal = normal @ R.T
-    out_t = np.zeros(n_w, np.int64)
-    out_b = np.zeros((n_w, 3))
     keys, group = np.unique(allowed, axis=0, return_inverse=True)
     vg = np.asarray(group).ravel()[t_piece]
-    for gi, key in enumerate(keys):
-        vs = np.flatnonzero(vg == gi)
-        if len(vs):
-            subset = np.flatnonzero(key[tri_piece])
-            out_t[vs], out_b[vs] = project_facing(sv, sf, Q[vs], normal[vs], face_subset=subset)
+
+    def project(points, which):
+        out_t = np.zeros(len(which), np.int64)
+        out_b = np.zeros((len(which), 3))
+        for gi in np.unique(vg[which]):
+            sel = np.flatnonzero(vg[which] == gi)
+            out_t[sel], out_b[sel] = project_facing(sv, sf, points[which[sel]], normal[which[sel]],
+                                                    face_subset=np.flatnonzero(keys[gi][tri_piece]))
+        return out_t, out_b
+
+    out_t, out_b = project(Q, np.arange(n_w))
+    # large mirrored regions turned back (their images become a proper similarity's), each
+    # kept when it folds fewer of its triangles than without
+    ta = 0.5 * np.linalg.norm(fn, axis=1)
+    P_fit, regions = _unmirror(X, Pw, F, _fold_flags(Pw, F, sv, sf, tri[first], ta)[1], ta, MIRRORED)
+    for fit in regions:
+        Q1 = base + lu.solve(w[:, None] * (np.where(np.isin(np.arange(n_w), fit)[:, None], P_fit, Pw) - base))
+        t1, b1 = project(Q1, fit)
+        faces_c = np.flatnonzero(np.isin(F, fit).all(axis=1))
+        folds = []
+        for tt, bb in ((out_t[fit], out_b[fit]), (t1, b1)):
+            ct, cb = out_t.copy(), out_b.copy()
+            ct[fit], cb[fit] = tt, bb
+            pts = np.einsum("nc,ncd->nd", cb, sv[sf[ct]])
+            col, flp = _fold_flags(pts, F[faces_c], sv, sf, ct, ta[faces_c])
+            folds.append(float(ta[faces_c][col | flp].sum()))
+        if folds[1] < folds[0]:
+            out_t[fit], out_b[fit] = t1, b1
     ntri, nbary = out_t[lab], out_b[lab]
     Pn = np.einsum("nc,ncd->nd", nbary, sv[sf[ntri]])
     after = float(_folded(Pn, tf, sv, sf, ntri, t_area).sum() / max(int((t_area > 0).sum()), 1))
