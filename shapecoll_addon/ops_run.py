@@ -132,7 +132,7 @@ def report_of(res: pipeline.PipelineResult, sample_a, sample_b, settings: Method
     "dense_base_searched", "dense_base_scores": [[source label, target label, pose-fit residual]]
     (core.dense_base: the candidate base pairs compared), "labels_written": bool
     (whether pose labels apply), "core": {inner_product, inner_product_reason, dimension,
-    optimality_gap, distortion}, "settings", "notes": [...], "warnings": [...],
+    optimality_gap, match_notes, distortion}, "settings", "notes": [...], "warnings": [...],
     "time_s": {stage: seconds} (core.pipeline.STAGES + "compute")}. In two-shape mode the
     matches are the two sampled shapes used (indices 0, 0) and the alignment error is the one
     of the synthesized collections."""
@@ -156,6 +156,7 @@ def report_of(res: pipeline.PipelineResult, sample_a, sample_b, settings: Method
             "labels_written": res.mode == "collection",
             "core": {"inner_product": m.inner_product, "inner_product_reason": m.inner_product_reason,
                      "dimension": int(m.dimension), "optimality_gap": _finite(m.optimality_gap),
+                     "match_notes": list(m.notes),
                      "distortion": _jsonish(corr.distortion)},
             "source": sample_a.character, "target": sample_b.character,
             "source_mode": sample_a.mode, "target_mode": sample_b.mode,
