@@ -84,6 +84,10 @@ class SHAPECOLL_OT_transfer_uvs(bpy.types.Operator):
         msg = (f"UV map {out['uv_map']!r} written on {', '.join(out['objects'])} "
                f"({100 * out['straddling_before']:.1f}% of faces straddled a source seam; "
                f"after resolution {100 * out['straddling_after']:.1f}%)")
+        q = out.get("quality")
+        if q:
+            msg += (f"; texture: {100 * q['collapsed']:.1f}% of faces collapsed, {100 * q['flipped']:.1f}% flipped, "
+                    f"stretch {q['island_stretch_median']:.2f} (source {q['source_island_stretch_median']:.2f})")
         if out["materials"]:
             msg += f"; material {', '.join(out['materials'])}"
         if out["image"]:
