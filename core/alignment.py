@@ -8,7 +8,9 @@ smaller collection, the larger one compared on the matched shapes only). Each al
 gets its chance level (core.selection.NullCache) and score = error / null.
 
 combine_alignments: the "auto" rule. Every operator gets the weight
-core.selection.snr_weight(score) (0 at or above chance) and one assignment is searched
+core.selection.snr_weight(score) (0 at or above chance; 0 too when the marginal gate,
+core.selection.MARGINAL_GATE, finds its fit no better than what its coordinate
+distributions alone give) and one assignment is searched
 for all of them at once (core.joint_procrustes, or the joint error of
 core.partial_matching). The combined alignment is reported under the operator with the
 largest weight; its score is the weighted RMS of the operators' calibrated errors under
@@ -25,7 +27,7 @@ from .extrinsic_difference import extrinsic_distance_matrix
 from .joint_procrustes import joint_match
 from .partial_matching import PartialTerm, partial_alignment, smaller_dimension, starts_for, unit_rms
 from .procrustes import ProcrustesResult, normalized_error, orthogonal_procrustes, procrustes_match
-from .selection import NullCache, SelectionScore, snr_weight
+from .selection import NullCache, SelectionScore, gated, snr_weight
 from .shape_difference import ShapeDifferences
 
 MAX_DIMENSION = 10  # PM-SDP grows like d^4; the energy rule gives 3-8 in practice
@@ -52,13 +54,14 @@ class Alignment:
     error: float
     null_error: float = float("nan")
     score: float = float("nan")
+    shuffled_null: float = float("nan")  # core.selection.shuffled_null_error (NaN: not computed)
     weights: dict = field(default_factory=dict)
     parts: dict = field(default_factory=dict)
     distances: np.ndarray | None = None
     starts: list = field(default_factory=list)
 
     def selection_score(self) -> SelectionScore:
-        return SelectionScore(self.error, self.null_error, self.dimension)
+        return SelectionScore(self.error, self.null_error, self.dimension, self.shuffled_null)
 
 
 def embedding(diffs: ShapeDifferences, inner_product: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -109,14 +112,22 @@ def align_embeddings(diffs_small: ShapeDifferences, diffs_large: ShapeDifference
     return al
 
 
-def combine_alignments(als: dict[str, Alignment]) -> Alignment:
+def combine_alignments(als: dict[str, Alignment], nulls: NullCache | None = None) -> Alignment:
     """The "auto" rule's alignment of every operator at once (module docstring). With one
     operator of positive weight (or none) that operator's own alignment is returned (with
-    its weights recorded)."""
+    its weights recorded). nulls: where the marginal gate's shuffled nulls are computed
+    (for the operators with a positive weight; None: no gate)."""
     weights = {k: snr_weight(al.score) for k, al in als.items()}
+    if nulls is not None:
+        for k, al in als.items():
+            if weights[k] > 0:
+                al.shuffled_null = nulls.shuffled(k, al.P, al.Q)
+                if gated(al.error, al.shuffled_null):
+                    weights[k] = 0.0
     live = [k for k in als if weights[k] > 0]
     if len(live) <= 1:
-        best = live[0] if live else min(als, key=lambda k: als[k].score)
+        # none live: every operator at chance; the one furthest below its chance levels
+        best = live[0] if live else min(als, key=lambda k: _chance_ratio(als[k]))
         al = als[best]
         al.weights = {k: float(k == best) for k in als}
         al.parts = dict(als)
@@ -141,3 +152,11 @@ def combine_alignments(als: dict[str, Alignment]) -> Alignment:
     score = float(np.sqrt(sum(w[k] * (errors[k] / als[k].null_error) ** 2 for k in live)))
     return Alignment(dom.inner_product, dom.dimension, dom.P, Q, res, error, score=score, weights=w,
                      parts=dict(als), distances=dom.distances, starts=starts)
+
+
+def _chance_ratio(al: Alignment) -> float:
+    """The larger of score and error / shuffled null (the latter when computed)."""
+    r = al.score
+    if np.isfinite(al.shuffled_null) and al.shuffled_null > 0:
+        r = max(r, al.error / al.shuffled_null)
+    return float(r)

@@ -24,7 +24,9 @@ normalized alignment error e = ||R P - Q X||_F / (||P||_F + ||Q X||_F) over the 
 same search reaches against unrelated clouds of the same sizes, dimension and spread: e
 alone falls with the dimension and does not compare across operators), and one assignment
 is then searched for all of them at once, each weighted by how far below chance it aligns
-(core.selection.snr_weight; an operator at chance gets no say). The result names the
+(core.selection.snr_weight; an operator at chance gets no say, nor one whose error is not
+below core.selection.MARGINAL_GATE x the error reached against its Q with each axis
+shuffled: a fit its coordinate distributions alone give). The result names the
 operator with the largest weight (inner_product), records every operator's own error
 (alignment_errors), its score (selection_scores) and weight (inner_product_weights); the
 round's score is the weighted RMS of the operators' calibrated errors under the shared
@@ -50,7 +52,7 @@ from .joint_procrustes import joint_match
 from .laplacian import SpectralCache, mesh_key
 from .procrustes import normalized_error, procrustes_match
 from .progress import report
-from .selection import NullCache, SelectionScore
+from .selection import NullCache, SelectionScore, gated
 from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, shape_differences
 
@@ -215,7 +217,7 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         for kind in kinds:
             report(progress, "alignment", it / (MAX_BASE_ITERATIONS + MAX_PROBES))
             als[kind] = align_embeddings(small, large, kind, settings.beta, certify=False, nulls=nulls, bases=bases)
-        chosen = combine_alignments(als) if len(kinds) > 1 else als[kinds[0]]
+        chosen = combine_alignments(als, nulls) if len(kinds) > 1 else als[kinds[0]]
         timings["alignment"] += time.perf_counter() - t0
         rounds.append((base, chosen, als))
         if not reselect:
@@ -248,8 +250,15 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     else:
         matches = [(i, int(res.assignment[i])) for i in range(len(A))]
     if settings.inner_product == "auto":
+        def gate_note(al):
+            if not (np.isfinite(al.shuffled_null) and al.shuffled_null > 0):
+                return ""
+            return (f"; {'gated: ' if gated(al.error, al.shuffled_null) else ''}"
+                    f"{al.error / al.shuffled_null:.2f} of its shuffled null {al.shuffled_null:.4f}")
+
         errs = ", ".join(f"{k} weight {chosen.weights.get(k, 0.0):.2f} (score {als[k].score:.3f} = "
-                         f"{als[k].error:.4f} / {als[k].null_error:.4f} at d = {als[k].dimension})" for k in kinds)
+                         f"{als[k].error:.4f} / {als[k].null_error:.4f} at d = {als[k].dimension}"
+                         f"{gate_note(als[k])})" for k in kinds)
         reason = (f"auto: the operators combined by how far below chance each aligns (score = alignment error / "
                   f"chance error at the same d and sizes); {chosen.inner_product} weighs most: {errs}")
     else:

@@ -20,6 +20,27 @@ computed with the multi-start rounding of core.procrustes (the method's own sear
 without the certificate), once per (operator, d, sizes) within a matching run (the
 embeddings of one collection under another base shape have nearly the same spread;
 recomputing it per round would double the alignment time for a change in the third digit).
+
+The marginal gate (MARGINAL_GATE). The Gaussian cloud has Q's RMS per axis but none of its
+outliers. Where an embedding's variance sits in one or two outlying shapes, a WRONG matching
+that only pairs the outliers aligns far below that chance level: the conformal differences
+of the point-cloud Laplacians of multi-piece characters (Soldier -> Michelle, 12 frames:
+Michelle's frame 6 at Frobenius distance 600-900 from the others, 95-99.9 % of the MDS energy
+on one axis) align at score 0.37-0.6 with 0-3 of 12 right, while under the true matching
+they sit at 1.25-1.76 times the chance level; conformal then outweighed the extrinsic
+operator (10/12 right) and auto gave 6/12. So an operator with a positive weight is also
+compared with the error the same search reaches against Q with each axis's coordinates
+shuffled among its points (shuffled_null_error: every coordinate distribution kept,
+outliers included; only which point is which is lost). An operator whose error is not below
+MARGINAL_GATE x that level gets no say: its fit is what the marginals alone give. Measured
+e / shuffled null, at each of 18 base pairs: Soldier -> Michelle conformal 0.88-1.00, area
+0.78-0.94, extrinsic 0.58-0.60; a 10-expression ICT draw as given (evaluation.sbc14 n = 10,
+draw 1, jawOpen holding 94-98 % of every operator's energy; conformal is the operator that
+matches it 10/10) conformal 0.70-0.75 at 12 of 13 base pairs, extrinsic 0.41-0.47. 0.85 lies
+between; it is about two draw-to-draw standard deviations of that null below it (the draws
+spread by 3-8 % on cat/lion). The shuffled null is computed per alignment (never shared
+between base pairs: under another base the same collection can lose its outlier) and only
+for operators that have a positive weight.
 """
 from __future__ import annotations
 
@@ -40,6 +61,7 @@ class SelectionScore:
     alignment_error: float
     null_error: float
     dimension: int
+    shuffled_null_error: float = float("nan")  # the marginal gate's chance level (NaN: not computed)
 
     @property
     def score(self) -> float:
@@ -51,7 +73,13 @@ class SelectionScore:
             return round(x, 6) if np.isfinite(x) else None
 
         return {"alignment_error": f(self.alignment_error), "null_error": f(self.null_error),
-                "score": f(self.score), "dimension": int(self.dimension)}
+                "score": f(self.score), "dimension": int(self.dimension),
+                "shuffled_null_error": f(self.shuffled_null_error), "gated": bool(self.gated)}
+
+    @property
+    def gated(self) -> bool:
+        """True when the marginal gate takes this operator's say away (module docstring)."""
+        return bool(gated(self.alignment_error, self.shuffled_null_error))
 
 
 def null_error(P: np.ndarray, Q: np.ndarray, draws: int = NULL_DRAWS, seed: int = 0) -> float:
@@ -67,6 +95,24 @@ def null_error(P: np.ndarray, Q: np.ndarray, draws: int = NULL_DRAWS, seed: int 
         G -= G.mean(axis=1, keepdims=True)
         rms = np.sqrt((G ** 2).sum() / G.shape[1])
         G *= target_rms / rms if rms > 0 else 1.0
+        r = procrustes_match(P, G, certify=False)
+        out.append(normalized_error(P, G, r))
+    return float(np.mean(out))
+
+
+MARGINAL_GATE = 0.85  # an operator needs error < MARGINAL_GATE x shuffled_null_error for a say (module docstring)
+
+
+def shuffled_null_error(P: np.ndarray, Q: np.ndarray, draws: int = NULL_DRAWS, seed: int = 0) -> float:
+    """Mean normalized error of matching P (d, n1) to `draws` seeded copies of Q (d, n2)
+    whose every axis (row) has its coordinates shuffled among the points on its own: the
+    chance level of an alignment for clouds with exactly Q's coordinate distributions
+    (outliers included; module docstring)."""
+    rng = np.random.default_rng(seed)
+    Q = np.asarray(Q, float)
+    out = []
+    for _ in range(int(draws)):
+        G = np.stack([row[rng.permutation(Q.shape[1])] for row in Q])
         r = procrustes_match(P, G, certify=False)
         out.append(normalized_error(P, G, r))
     return float(np.mean(out))
@@ -88,6 +134,22 @@ class NullCache:
             self._values[key] = null_error(P, Q, seed=int(np.random.SeedSequence([self.seed, d, n1, n2])
                                                           .generate_state(1)[0]))
         return self._values[key]
+
+    def shuffled(self, kind: str, P: np.ndarray, Q: np.ndarray) -> float:
+        """shuffled_null_error of this very (P, Q) (cached by content; seeded as `get`)."""
+        d, n1 = P.shape
+        n2 = Q.shape[1]
+        key = ("shuffled", kind, np.ascontiguousarray(P, float).tobytes(), np.ascontiguousarray(Q, float).tobytes())
+        if key not in self._values:
+            self._values[key] = shuffled_null_error(P, Q, seed=int(np.random.SeedSequence([self.seed, d, n1, n2, 1])
+                                                                   .generate_state(1)[0]))
+        return self._values[key]
+
+
+def gated(error: float, shuffled_null: float) -> bool:
+    """error not below MARGINAL_GATE x the shuffled null (False when that null is not computed,
+    or 0: 2 shapes align exactly whatever the cloud, an undetermined matching)."""
+    return bool(np.isfinite(shuffled_null) and shuffled_null > 0 and error >= MARGINAL_GATE * shuffled_null)
 
 
 SNR_POWER = 2  # exponent of snr_weight (see snr_weight for what larger ones did)
