@@ -32,6 +32,13 @@ Mixamo 144/144 on the full frames and 144/144 on proxies; partial mean 0.9976 (1
 right, min 6/7); extra_shapes n=20 at 2n 0.950 (1.00, 0.95, 0.95, 0.90); determined and
 refusal met; timing at load 1.0: 4.07 s wall, matching total 2.80 s (reference 0.45 s, ratio
 9.0; the rule before the two-round stop: 6.2 s wall, total 4.8 s at the same moment).
+
+Measured 2026-12-18 with the marginal gate (core.selection.MARGINAL_GATE, commit b6fa539; load
+7-12, samples): --pairs 8: unchanged cat_lion 8/8, ict20 8/8, remeshed cat_lion, cat_lion_turned,
+ict12, ict12_turned 8/8 each; --pairs 12: mixamo proxies 12/12; partial mean 1.0000 (120/120
+all right); extra_shapes draws 0-2 as before (1.00, 0.95, 0.95; the gate never fired there);
+determined and refusal met. Soldier -> Michelle (not a goal of this script;
+tests/test_matching_characters.py): 10/12, was 6/12.
 """
 from __future__ import annotations
 
