@@ -29,8 +29,8 @@ Michelle's frame 6 at Frobenius distance 600-900 from the others, 95-99.9 % of t
 on one axis) align at score 0.37-0.6 with 0-3 of 12 right, while under the true matching
 they sit at 1.25-1.76 times the chance level; conformal then outweighed the extrinsic
 operator (10/12 right) and auto gave 6/12. So an operator with a positive weight is also
-compared with the error the same search reaches against Q with each axis's coordinates
-shuffled among its points (shuffled_null_error: every coordinate distribution kept,
+compared with the error the multi-start rounding (SHUFFLED_RANDOM_STARTS random rotations)
+reaches against Q with each axis's coordinates shuffled among its points (shuffled_null_error: every coordinate distribution kept,
 outliers included; only which point is which is lost). An operator whose error is not below
 MARGINAL_GATE x that level gets no say: its fit is what the marginals alone give. Measured
 e / shuffled null, at each of 18 base pairs: Soldier -> Michelle conformal 0.88-1.00, area
@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .procrustes import normalized_error, procrustes_match
+from .procrustes import multistart_procrustes, normalized_error, procrustes_match
 
 NULL_DRAWS = 4
 
@@ -100,6 +100,10 @@ def null_error(P: np.ndarray, Q: np.ndarray, draws: int = NULL_DRAWS, seed: int 
     return float(np.mean(out))
 
 
+# random rotations of the shuffled null's multi-start (every sign flip and the signature start
+# as well): 16 instead of the method's 64 gave the same null within 0.7 % (never lower) on 15
+# Soldier / Michelle embeddings, in 58 % of the time
+SHUFFLED_RANDOM_STARTS = 16
 MARGINAL_GATE = 0.85  # an operator needs error < MARGINAL_GATE x shuffled_null_error for a say (module docstring)
 
 
@@ -113,8 +117,8 @@ def shuffled_null_error(P: np.ndarray, Q: np.ndarray, draws: int = NULL_DRAWS, s
     out = []
     for _ in range(int(draws)):
         G = np.stack([row[rng.permutation(Q.shape[1])] for row in Q])
-        r = procrustes_match(P, G, certify=False)
-        out.append(normalized_error(P, G, r))
+        obj, _, a = multistart_procrustes(P, G, n_random=SHUFFLED_RANDOM_STARTS)
+        out.append(float(np.sqrt(max(obj, 0.0)) / (np.linalg.norm(P) + np.linalg.norm(G[:, a]))))
     return float(np.mean(out))
 
 
