@@ -2,7 +2,8 @@
 
     texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, source_faces,
                     source_corner_uvs, reference_triangles) -> dict
-    triangle_texel_scales, stretched_faces, corner_uv_errors: per-face / per-corner checks
+    triangle_texel_scales, stretched_faces: per-face checks (per corner against known UVs:
+    core.uv_transfer.corner_uv_errors)
 
 The target's UVs (m_B, 3, 2 per triangle corner, e.g. core.uv_transfer.transfer_corner_uvs's)
 are judged against the source's own UV layout, which the texture was painted for:
@@ -190,12 +191,3 @@ def stretched_faces(loop_uvs: np.ndarray, loop_starts: np.ndarray, loop_points: 
     scale = np.zeros(len(starts))
     np.maximum.at(scale, face_of_loop, np.broadcast_to(np.asarray(loop_scale, float), (n_loops,)))
     return per_uv > factor * scale * per_3d + 1e-9
-
-
-def corner_uv_errors(uvs: np.ndarray, true_uvs: np.ndarray) -> np.ndarray:
-    """(n,) Euclidean UV distance per corner between two (..., 2) arrays of the same shape."""
-    a = np.asarray(uvs, float).reshape(-1, 2)
-    b = np.asarray(true_uvs, float).reshape(-1, 2)
-    if a.shape != b.shape:
-        raise MeshError(f"corner_uv_errors: shapes differ {a.shape} vs {b.shape}")
-    return np.linalg.norm(a - b, axis=1)
