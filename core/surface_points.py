@@ -82,6 +82,18 @@ def _planar_barycentric(p, a, b, c):
     return out
 
 
+def _query_arrays(vertices, faces, points, face_subset, who: str):
+    """(vertices (n, 3) float, faces (m, 3) int64, points (k, 3) float, face ids searched) of a
+    projection's inputs; raises SurfaceProjectionError naming `who` when no face is searched."""
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    pts = np.asarray(points, float).reshape(-1, 3)
+    ids = np.arange(len(f)) if face_subset is None else np.asarray(face_subset, np.int64)
+    if len(ids) == 0:
+        raise SurfaceProjectionError(f"{who}: no triangles to project on")
+    return v, f, pts, ids
+
+
 def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
                        face_subset: np.ndarray | None = None, n_candidates: int = 8):
     """Closest point on a triangle mesh for each query point (exact).
@@ -93,12 +105,7 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     the few oversized triangles always) is tested exactly. Returns (triangles (k,) into
     `faces`, barycentric (k, 3), distances (k,)).
     """
-    v = np.asarray(vertices, float)
-    f = np.asarray(faces, np.int64)
-    pts = np.asarray(points, float).reshape(-1, 3)
-    ids = np.arange(len(f)) if face_subset is None else np.asarray(face_subset, np.int64)
-    if len(ids) == 0:
-        raise SurfaceProjectionError("project_to_surface: no triangles to project on")
+    v, f, pts, ids = _query_arrays(vertices, faces, points, face_subset, "project_to_surface")
     if len(pts) == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
     tv = v[f[ids]]
@@ -159,12 +166,7 @@ def project_facing(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, 
     candidate gets its exact closest point (project_to_surface). Returns (triangles (k,) into
     `faces`, barycentric (k, 3)).
     """
-    v = np.asarray(vertices, float)
-    f = np.asarray(faces, np.int64)
-    pts = np.asarray(points, float).reshape(-1, 3)
-    ids = np.arange(len(f)) if face_subset is None else np.asarray(face_subset, np.int64)
-    if len(ids) == 0:
-        raise SurfaceProjectionError("project_facing: no triangles to project on")
+    v, f, pts, ids = _query_arrays(vertices, faces, points, face_subset, "project_facing")
     if len(pts) == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3))
     tv = v[f[ids]]
