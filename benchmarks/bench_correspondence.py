@@ -39,7 +39,7 @@ from core.correspondence import correspond, map_between, refine_with_rhm  # noqa
 from core.laplacian import SpectralCache  # noqa: E402
 from core.matching import match_collections  # noqa: E402
 from core.settings import MethodSettings  # noqa: E402
-from core.shape_difference import shape_differences  # noqa: E402
+from core.dense_base import rebased  # noqa: E402
 from evaluation.p2p import run_score_p2p  # noqa: E402
 
 DATA = Path(os.environ.get("SHAPECOLL_DATA", REPO.parent / "shared" / "data"))
@@ -66,17 +66,6 @@ def smooth_function(mesh) -> np.ndarray:
 def transfer_correlation(mesh_A, pm, gt_b, gt_a) -> float:
     f = smooth_function(mesh_A)
     return float(np.corrcoef(pm.pull_back(mesh_A, f)[gt_b], f[gt_a])[0, 1])
-
-
-def with_base(A, B, match, base, settings, cache):
-    """A shallow copy of match re-based on the pair `base` (differences recomputed)."""
-    import copy
-
-    m = copy.copy(match)
-    m.base_pair = base
-    m.differences_a = shape_differences(A, base[0], settings, cache)
-    m.differences_b = shape_differences(B, base[1], settings, cache)
-    return m
 
 
 def run_case(title, A, B, gt_b, gt_a, true_matches, settings, args, mesh_paths=None, gt_path=None, curves_png=None):
@@ -144,7 +133,7 @@ def run_case(title, A, B, gt_b, gt_a, true_matches, settings, args, mesh_paths=N
         if others:
             pair = others[len(others) // 2]
             composed = map_between(A, B, res, *pair)
-            direct = correspond(A, B, with_base(A, B, match, pair, settings, cache), settings, cache=cache).base_map
+            direct = correspond(A, B, rebased(A, B, match, pair, settings, cache), settings, cache=cache).base_map
             print(f"  composition, pair {pair}:")
             evaluate(f"    through base {tuple(res.base_pair)}", composed)
             evaluate("    direct (pair as base)", direct)

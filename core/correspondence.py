@@ -154,20 +154,14 @@ def matched_base(A: Collection, B: Collection, match, settings: MethodSettings, 
     re-based on the matched pair with the smallest distance after alignment (METHOD.md step
     6), with shape differences recomputed w.r.t. it (the inter-map relates two shapes
     that correspond, so its base pair must be a matched pair)."""
-    import copy
-
     pairs = [tuple(int(x) for x in p) for p in match.matches]
     if tuple(int(x) for x in match.base_pair) in pairs:
         return match
-    from .shape_difference import shape_differences
+    from .dense_base import rebased
 
     dist = list(getattr(match, "pair_distances", []) or [])
     best = pairs[int(np.argmin(dist))] if len(dist) == len(pairs) else pairs[0]
-    m = copy.copy(match)
-    m.base_pair = best
-    m.differences_a = shape_differences(A, best[0], settings, cache, progress)
-    m.differences_b = shape_differences(B, best[1], settings, cache, progress)
-    return m
+    return rebased(A, B, match, best, settings, cache, progress)
 
 
 def sample_rows(n: int, seed: int = 0, n_samples: int = SAMPLES) -> np.ndarray:

@@ -91,17 +91,17 @@ def searches_base(A: Collection, B: Collection, match, max_vertices: int = MAX_V
     return spectral_mismatch(da.basis.eigenvalues, db.basis.eigenvalues) < SPECTRA_AGREE
 
 
-def rebased(A: Collection, B: Collection, match, pair, settings, cache):
+def rebased(A: Collection, B: Collection, match, pair, settings, cache, progress=None):
     """A shallow copy of `match` with base pair `pair` and its shape differences recomputed
-    w.r.t. it (core.shape_difference)."""
+    w.r.t. it (core.shape_difference; progress: its progress callback)."""
     import copy
 
     from .shape_difference import shape_differences
 
     m = copy.copy(match)
     m.base_pair = tuple(int(x) for x in pair)
-    m.differences_a = shape_differences(A, m.base_pair[0], settings, cache)
-    m.differences_b = shape_differences(B, m.base_pair[1], settings, cache)
+    m.differences_a = shape_differences(A, m.base_pair[0], settings, cache, progress)
+    m.differences_b = shape_differences(B, m.base_pair[1], settings, cache, progress)
     return m
 
 
