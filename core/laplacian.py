@@ -215,13 +215,23 @@ def spectral_basis(op: LaplaceOperator, k: int) -> SpectralBasis:
 
 
 def mesh_key(mesh: Mesh) -> str:
-    """A content hash of a mesh's vertices and faces (cache key; names are ignored)."""
+    """A content hash of a mesh's vertices and faces (cache key; names are ignored).
+
+    Kept on the mesh with the two arrays it hashed and reused while the mesh still holds
+    those same array objects (a match asks for it hundreds of times; hashing 0.5 MB each
+    time was ~0.3 s of cat/lion's match). Assigning new arrays re-hashes; the arrays are
+    never edited in place (nothing in core or the add-on does)."""
+    memo = mesh.__dict__.get("_mesh_key")
+    if memo is not None and memo[0] is mesh.vertices and memo[1] is mesh.faces:
+        return memo[2]
     import hashlib
 
     h = hashlib.blake2b(digest_size=16)
     h.update(np.ascontiguousarray(mesh.vertices).tobytes())
     h.update(np.ascontiguousarray(mesh.faces).tobytes())
-    return h.hexdigest()
+    key = h.hexdigest()
+    mesh.__dict__["_mesh_key"] = (mesh.vertices, mesh.faces, key)
+    return key
 
 
 class SpectralCache:

@@ -75,11 +75,49 @@ def _fan(poly: list[int]) -> list[list[int]]:
 
 
 def _read_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and fan-triangulated faces of an OBJ: the common case (every vertex line
+    "v x y z", every face a triangle of positive indices) is read in bulk (_obj_bulk, the
+    same float()/int() conversions), anything else line by line (_obj_lines, which also
+    names the line of an error)."""
+    with open(path, "r", errors="replace") as fh:
+        text = fh.read()
+    bulk = _obj_bulk(text)
+    if bulk is not None:
+        v, f = bulk
+        if not len(f) or (f.min() >= 0 and f.max() < len(v)):
+            return v, f
+    return _obj_lines(path, text.split("\n"))
+
+
+def _obj_bulk(text: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """(vertices, faces) when every "v" line has 3 coordinates and every "f" line is a
+    triangle of positive 1-based indices; None otherwise (or on anything unreadable)."""
+    if "v\t" in text or "f\t" in text:
+        return None
+    lines = text.split("\n")
+    try:
+        vt = " ".join([ln for ln in lines if ln.startswith("v ")]).split()
+        ft = " ".join([ln for ln in lines if ln.startswith("f ")]).split()
+        if len(vt) % 4 or len(ft) % 4 or vt[::4].count("v") != len(vt) // 4 or ft[::4].count("f") != len(ft) // 4:
+            return None  # a vertex line without exactly 3 coordinates, or a polygon
+        del vt[::4], ft[::4]
+        v = np.array(list(map(float, vt)), float).reshape(-1, 3)
+        if "/" in text:
+            ft = [t.split("/", 1)[0] for t in ft]
+        f = np.array(list(map(int, ft)), np.int64).reshape(-1, 3)
+    except ValueError:
+        return None
+    if len(f) and f.min() <= 0:
+        return None  # index 0 (an error) or negative (relative) indices
+    return v, f - 1
+
+
+def _obj_lines(path: str, lines) -> tuple[np.ndarray, np.ndarray]:
     verts: list[list[float]] = []
     faces: list[list[int]] = []
     face_lines: list[int] = []  # the file line of every triangle (for messages)
-    with open(path, "r", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
+    if True:
+        for lineno, line in enumerate(lines, 1):
             if not line.startswith(("v ", "f ", "v\t", "f\t")):
                 continue  # vt, vn, o, g, usemtl, comments: ignored
             parts = line.split()

@@ -109,3 +109,39 @@ def test_collection_errors(tmp_path):
     col = read_collection(d, maps)
     assert [s.name.endswith(x) for s, x in zip(col.shapes, ("a.obj", "b.obj"))] == [True, True]
     assert col.intra_maps[1].tolist() == [0, 1, 2, 1]
+
+
+def test_obj_bulk_read_same_as_line_by_line(tmp_path):
+    """The bulk path (triangles, "v x y z" lines) gives the line-by-line reader's arrays bit
+    for bit; files it does not cover (polygons, relative indices, errors) fall back."""
+    from conftest import DATA
+    from core.mesh import _obj_bulk, _obj_lines, _read_obj
+
+    p = tmp_path / "tri.obj"
+    p.write_text("# c\nv 0.1 0 -0.3\nvn 0 0 1\nv 1e-3 2 0\nv 0 1 0.5\nv 3 3 3\nf 1//1 2//1 3//1\nf 2/1 4/1 3/1\nf 1 2 4\n")
+    text = p.read_text()
+    assert _obj_bulk(text) is not None
+    v, f = _read_obj(str(p))
+    v2, f2 = _obj_lines(str(p), text.split("\n"))
+    assert v.tobytes() == v2.tobytes() and np.array_equal(f, f2) and f.dtype == f2.dtype
+    assert f.tolist() == [[0, 1, 2], [1, 3, 2], [0, 1, 3]]
+    for other in (QUAD_OBJ, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n", "v 0 0 0 1\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"):
+        assert _obj_bulk(other) is None
+    cat = DATA / "sumner_cat_lion" / "cat-poses" / "cat-01.obj"
+    if cat.is_file():  # a real file: the bulk path reads it, identically
+        text = cat.read_text(errors="replace")
+        assert _obj_bulk(text) is not None
+        v, f = _read_obj(str(cat))
+        v2, f2 = _obj_lines(str(cat), text.split("\n"))
+        assert v.shape == (7207, 3) and v.tobytes() == v2.tobytes() and np.array_equal(f, f2)
+
+
+def test_mesh_key_follows_replaced_arrays():
+    from core.laplacian import mesh_key
+
+    m = Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    k = mesh_key(m)
+    assert mesh_key(m) == k == mesh_key(Mesh(np.eye(3), np.array([[0, 1, 2]])))
+    m.vertices = 2 * np.eye(3)
+    assert mesh_key(m) != k
+    assert mesh_key(m) == mesh_key(Mesh(2 * np.eye(3), np.array([[0, 1, 2]])))
