@@ -32,6 +32,7 @@ Every check runs before anything is written: on bad input (source mesh without t
 map, a target that already has the new map, no source material when one is asked, a map
 that does not fit the samples) a UVWriteError names the object and the problem, and the
 scene is unchanged. Called from an operator with the UNDO flag (ops_uv), it is undoable.
+The checks are uv_inputs.py's (check_transfer), the materials and the bake uv_materials.py's.
 """
 from __future__ import annotations
 
@@ -39,151 +40,12 @@ import numpy as np
 
 import bpy
 
-from .core.errors import ShapeCollError
 from .core.texture_map import texture_map
 from .core.texture_quality import texture_quality
 from .core.uv_transfer import transfer_corner_uvs, uv_islands
-
-MAX_UV_MAPS = 8  # Blender's limit per mesh
-
-
-class UVWriteError(ShapeCollError):
-    """The UV transfer cannot be done as asked (names the object and the problem)."""
-
-
-def _sampling():
-    from . import sampling
-
-    return sampling
-
-
-def _pointmap_arrays(pointmap):
-    """(triangles, barycentric, source_shape, target_shape) of a stored dense map (ops_run.pointmap_of)."""
-    if pointmap is None:
-        raise UVWriteError("no dense map to carry the UVs with: run the pipeline (Match & Map) first")
-    return (np.asarray(pointmap["triangles"], np.int64).ravel(), np.asarray(pointmap["barycentric"], float),
-            int(pointmap.get("source_shape", 0)), int(pointmap.get("target_shape", 0)))
-
-
-def _part_objects(sample, role: str) -> list:
-    out = []
-    for p in sample.parts:
-        ob = bpy.data.objects.get(p.object)
-        if ob is None or ob.type != "MESH":
-            raise UVWriteError(f"{role} {sample.character}: mesh object {p.object!r} of the sample is gone; sample again")
-        out.append(ob)
-    return out
-
-
-def _source_corner_uvs(sample, parts, uv_name: str) -> np.ndarray:
-    """(m, 3, 2) UVs of `uv_name` at the source sample's triangle corners."""
-    if sample.uvs is not None and sample.uv_name == uv_name:
-        return np.asarray(sample.uvs, float)
-    loops_uv = []
-    for p, ob in zip(sample.parts, parts):
-        me = ob.data
-        if not p.same_topology_as_original or len(me.loops) != p.loop_count:
-            raise UVWriteError(f"source mesh {ob.name}: its modifiers change the topology; "
-                               f"sample the source with UV map {uv_name!r} (or apply the modifiers)")
-        uv = np.empty(len(me.loops) * 2, np.float32)
-        me.uv_layers[uv_name].data.foreach_get("uv", uv)
-        loops_uv.append(uv.reshape(-1, 2))
-    return np.concatenate(loops_uv).astype(float)[sample.tri_loops]
-
-
-def _target_loops(sample, parts):
-    """(loop_vertices (L,), loop_starts (P,)) of the target's original meshes, joined."""
-    lv, ls = [], []
-    for p, ob in zip(sample.parts, parts):
-        me = ob.data
-        if (not p.same_topology_as_original or len(me.vertices) != p.vertex_count
-                or len(me.loops) != p.loop_count or len(me.polygons) != p.poly_count):
-            raise UVWriteError(f"target mesh {ob.name}: its modifiers change the topology, so UVs cannot be "
-                               "written to its own mesh; apply or disable those modifiers and sample again")
-        v = np.empty(len(me.loops), np.int32)
-        me.loops.foreach_get("vertex_index", v)
-        s = np.empty(len(me.polygons), np.int32)
-        me.polygons.foreach_get("loop_start", s)
-        lv.append(v.astype(np.int64) + p.vertex_start)
-        ls.append(s.astype(np.int64) + p.loop_start)
-    return np.concatenate(lv), np.concatenate(ls)
-
-
-def _source_materials(sample, parts):
-    """(materials list, (m,) index into it or -1 per source triangle)."""
-    mats, index = [], {}
-    tri_mat = np.full(len(sample.faces), -1, np.int64)
-    for p, ob in zip(sample.parts, parts):
-        me = ob.data
-        n_poly = len(me.polygons)
-        mi = np.zeros(n_poly, np.int32)
-        if n_poly:
-            me.polygons.foreach_get("material_index", mi)
-        slots = [s.material for s in ob.material_slots]
-        tris = np.arange(p.tri_start, p.tri_start + p.tri_count)
-        local_poly = sample.tri_polygon[tris] - p.poly_start
-        if p.same_topology_as_original and len(local_poly) and local_poly.max() < n_poly:
-            slot = mi[local_poly]
-        else:
-            slot = np.zeros(len(tris), np.int32)
-        for k, mat in enumerate(slots):
-            if mat is None:
-                continue
-            if mat.name not in index:
-                index[mat.name] = len(mats)
-                mats.append(mat)
-            tri_mat[tris[slot == k]] = index[mat.name]
-    return mats, tri_mat
-
-
-def _check(source_obj, target_obj, uv_name, new_name, assign_material, bake, sampling):
-    if source_obj is None or target_obj is None:
-        raise UVWriteError("UV transfer needs a source and a target character")
-    if source_obj == target_obj:
-        raise UVWriteError(f"{source_obj.name}: source and target are the same object")
-    src_meshes = sampling.character_meshes(source_obj)
-    tgt_meshes = sampling.character_meshes(target_obj)
-    if not uv_name:
-        raise UVWriteError(f"source {source_obj.name}: no UV map name given")
-    for ob in src_meshes:
-        if ob.data.uv_layers.get(uv_name) is None:
-            have = ", ".join(repr(u.name) for u in ob.data.uv_layers) or "none"
-            raise UVWriteError(f"source mesh {ob.name} has no UV map named {uv_name!r} (it has: {have})")
-    for ob in tgt_meshes:
-        if ob.data.uv_layers.get(new_name) is not None:
-            raise UVWriteError(f"target mesh {ob.name} already has a UV map named {new_name!r}; it is never "
-                               "overwritten: choose a different new name")
-        if len(ob.data.uv_layers) >= MAX_UV_MAPS:
-            raise UVWriteError(f"target mesh {ob.name} already has {MAX_UV_MAPS} UV maps (Blender's limit)")
-        if ob.data.library is not None or ob.data.users > 1 and ob.data in {m.data for m in src_meshes}:
-            raise UVWriteError(f"target mesh {ob.name}: its mesh data is linked or shared with the source")
-    if assign_material or bake:
-        if not any(s.material is not None for ob in src_meshes for s in ob.material_slots):
-            raise UVWriteError(f"source {source_obj.name} has no material to "
-                               f"{'assign' if assign_material else 'bake'}")
-    if bake:
-        for ob in tgt_meshes:
-            act = ob.data.uv_layers.active
-            if act is None:
-                raise UVWriteError(f"target mesh {ob.name} has no UV map of its own to bake onto")
-    return src_meshes, tgt_meshes
-
-
-def check_transfer(context, source_obj, target_obj, uv_name, new_name=None, *, assign_material=False,
-                   bake=False, source_sample=None, target_sample=None) -> tuple:
-    """Every refusal of transfer_uvs that does not need the dense map (the batch script calls
-    it before the long computation). Raises UVWriteError; writes nothing. Returns
-    (source sample, target sample, source objects, target objects, source corner UVs (m, 3, 2),
-    target loop vertices (L,), target loop starts (P,))."""
-    sampling = _sampling()
-    _check(source_obj, target_obj, uv_name, new_name or uv_name, assign_material, bake, sampling)
-    sa = source_sample or sampling.sample_character(context, source_obj, "STATIC", uv_name=uv_name)
-    sb = target_sample or sampling.sample_character(context, target_obj, "STATIC")
-    src_parts = _part_objects(sa, "source")
-    tgt_parts = _part_objects(sb, "target")
-    suv = _source_corner_uvs(sa, src_parts, uv_name)
-    loops, starts = _target_loops(sb, tgt_parts)
-    return sa, sb, src_parts, tgt_parts, suv, loops, starts
+from .uv_inputs import (MAX_UV_MAPS, UVWriteError, _pointmap_arrays, _source_materials,  # noqa: F401
+                        check_transfer)
+from .uv_materials import _bake_source_texture, _material_indices, _material_reading
 
 
 def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name=None, assign_material=False,
@@ -284,39 +146,6 @@ def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name
             "quality": quality}
 
 
-def _uv_nodes(mat, uv_name):
-    """Nodes of mat's tree (and nested groups are left alone) that name the UV map uv_name."""
-    if mat is None or not mat.use_nodes or mat.node_tree is None:
-        return []
-    out = []
-    for node in mat.node_tree.nodes:
-        if node.bl_idname == "ShaderNodeUVMap" and node.uv_map == uv_name:
-            out.append(node)
-        elif node.bl_idname == "ShaderNodeNormalMap" and node.uv_map == uv_name:
-            out.append(node)
-    return out
-
-
-def _material_reading(mat, uv_name: str, new_name: str, copies: dict):
-    """mat itself, or (when its nodes name `uv_name` explicitly and the map on the target is
-    called `new_name`) a copy "<mat>.<new_name>" whose nodes read `new_name`."""
-    if new_name == uv_name or not _uv_nodes(mat, uv_name):
-        return mat
-    if mat.name not in copies:
-        cp = mat.copy()
-        cp.name = f"{mat.name}.{new_name}"
-        for node in _uv_nodes(cp, uv_name):
-            node.uv_map = new_name
-        copies[mat.name] = cp
-    return copies[mat.name]
-
-
-def _material_indices(me) -> np.ndarray:
-    mi = np.zeros(len(me.polygons), np.int32)
-    me.polygons.foreach_get("material_index", mi)
-    return mi
-
-
 def _roll_back(undo) -> None:
     """Remove the UV maps written so far and restore materials (a failed call leaves no trace)."""
     for me, mats, mi, active_index, render in undo:
@@ -331,87 +160,3 @@ def _roll_back(undo) -> None:
         for u, r in zip(me.uv_layers, render):
             u.active_render = r
         me.update()
-
-
-# ----------------------------------------------------------------------------- bake
-
-def _bake_material(src_mat, uv_name: str, image):
-    """A temporary copy of src_mat whose image textures read `uv_name` and which bakes into `image`."""
-    mat = src_mat.copy()
-    mat.name = f"_shapecoll_bake_{src_mat.name}"
-    mat.use_nodes = True
-    nt = mat.node_tree
-    uvnode = nt.nodes.new("ShaderNodeUVMap")
-    uvnode.uv_map = uv_name
-    for node in list(nt.nodes):
-        if node.bl_idname == "ShaderNodeTexImage" and node.inputs and not node.inputs["Vector"].is_linked:
-            nt.links.new(uvnode.outputs["UV"], node.inputs["Vector"])
-    target = nt.nodes.new("ShaderNodeTexImage")
-    target.image = image
-    for node in nt.nodes:
-        node.select = False
-    target.select = True
-    nt.nodes.active = target
-    return mat
-
-
-def _bake_source_texture(context, sample, parts, uv_name, mats, face_mat, size) -> str:
-    """Bake the source materials' colour, looked up through `uv_name`, into a new image laid
-    out on each target mesh's own active UV map. Returns the image name. Restores the
-    target's materials, the render engine, the selection and the active object."""
-    scene = context.scene
-    image = bpy.data.images.new(f"{sample.character}_{uv_name}_baked", int(size), int(size), alpha=False)
-    temp = [_bake_material(m, uv_name, image) for m in mats]
-    saved_engine = scene.render.engine
-    saved_samples = getattr(scene.cycles, "samples", None) if hasattr(scene, "cycles") else None
-    view_layer = context.view_layer
-    saved_sel = [o for o in view_layer.objects if o.select_get()]
-    saved_active = view_layer.objects.active
-    saved = []
-    try:
-        scene.render.engine = "CYCLES"
-        scene.cycles.device = "CPU"
-        scene.cycles.samples = 1
-        for o in saved_sel:
-            o.select_set(False)
-        for p, ob in zip(sample.parts, parts):
-            me = ob.data
-            mi = np.zeros(len(me.polygons), np.int32)
-            me.polygons.foreach_get("material_index", mi)
-            own_uv = [u.name for u in me.uv_layers if u.name != uv_name]
-            active_uv = me.uv_layers.active.name if me.uv_layers.active else None
-            if active_uv == uv_name:
-                active_uv = own_uv[0]
-            saved.append((ob, list(me.materials), mi, me.uv_layers.active.name))
-            me.materials.clear()
-            for m in temp:
-                me.materials.append(m)
-            fm = face_mat[p.poly_start:p.poly_start + p.poly_count]
-            me.polygons.foreach_set("material_index", np.where(fm >= 0, fm, 0).astype(np.int32))
-            me.uv_layers.active = me.uv_layers[active_uv]
-            ob.select_set(True)
-        view_layer.objects.active = parts[0]
-        bpy.ops.object.bake(type="DIFFUSE", pass_filter={"COLOR"}, margin=4, use_clear=True,
-                            target="IMAGE_TEXTURES")
-        image.pack()
-    except RuntimeError as exc:
-        bpy.data.images.remove(image)
-        raise UVWriteError(f"target {sample.character}: the bake failed ({exc})") from None
-    finally:
-        for ob, old_mats, mi, active_uv in saved:
-            me = ob.data
-            me.materials.clear()
-            for m in old_mats:
-                me.materials.append(m)
-            me.polygons.foreach_set("material_index", mi)
-            me.uv_layers.active = me.uv_layers[active_uv]
-            ob.select_set(False)
-        for m in temp:
-            bpy.data.materials.remove(m)
-        for o in saved_sel:
-            o.select_set(True)
-        view_layer.objects.active = saved_active
-        scene.render.engine = saved_engine
-        if saved_samples is not None:
-            scene.cycles.samples = saved_samples
-    return image.name
