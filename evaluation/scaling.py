@@ -31,12 +31,14 @@ imported and the input vertex arrays loaded, measured before the method runs).
 Growth rate: least-squares slope of log(time) against log(size) per stage, over the sizes
 where the stage took at least MIN_FIT_SECONDS (shorter times are timer noise).
 Run as `python -m evaluation.scaling --worker CONFIG.json` it is the subprocess.
+The parts: scaling_inputs.py (the collections), scaling_worker.py (one configuration in its
+subprocess), scaling_report.py (tables, growth rates, figures); their names are importable
+from here too.
 """
 from __future__ import annotations
 
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -44,6 +46,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from .scaling_inputs import BLEND_WEIGHT, expression_specs, face_arrays, spec_name  # noqa: F401
+from .scaling_report import (MIN_FIT_SECONDS, STAGES, _fmt_load, _growth, _memory_rows, _plot,  # noqa: F401
+                             _stage_rows, growth_exponent)
+from .scaling_worker import (THREAD_VARS, WORKER_TIMEOUT_S, _maxrss_mib, _p2p_error,  # noqa: F401
+                             _worker_main, run_configuration, thread_env, worker)
 
 DESCRIPTION = "time per stage and peak memory vs collection size (5-80 shapes) and mesh size (2K-50K vertices)"
 
@@ -54,243 +62,12 @@ MESH_SIZES_QUICK = (2000, 5000)
 MESH_AXIS_SHAPES = 10  # shapes per side on the mesh-size axis
 QUICK_MESH_SHAPES = 5
 QUICK_COLLECTION_VERTICES = 2000  # --quick: axis (a) on faces decimated to this size
-BLEND_WEIGHT = 0.7  # expression weight of the two-expression blends (collection sizes > 28)
-MIN_FIT_SECONDS = 0.02
-WORKER_TIMEOUT_S = 900
 CERTIFY_MAX_SHAPES = 20  # the PM-SDP certificate is run up to this collection size (axis a)
-THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-# stage columns: (column title, key in the worker's "stages")
-STAGES = (
-    ("Laplacians", "laplacians"),
-    ("eigenbases", "eigenbases"),
-    ("shape diff. rest", "shape_differences_rest"),
-    ("alignment", "alignment"),
-    ("certificate", "certificate"),
-    ("inter-map", "intermap"),
-    ("point-to-point", "pointmap"),
-    ("RHM", "rhm"),
-    ("corr. other", "correspond_other"),
-    ("wall", "wall"),
-)
 
 
 # mesh resampling: core.resampling (shared with core.proxy's matching proxies)
 from core.resampling import (DEVIATION_WEIGHT, Resampling, _quality, decimated, edges_of,  # noqa: E402,F401
                              euler_characteristic, refined, resampled, surface_area)
-
-
-# ---------------------------------------------------------------------------------------
-# growth rate
-
-
-def growth_exponent(sizes, times, min_time: float = MIN_FIT_SECONDS) -> tuple[float, int]:
-    """(slope, points): least-squares slope of log(time) vs log(size) over the points with
-    time >= min_time (NaN when fewer than 2 such points)."""
-    s = np.asarray(sizes, float)
-    t = np.asarray(times, float)
-    keep = np.isfinite(t) & (t >= min_time) & (s > 0)
-    if keep.sum() < 2:
-        return float("nan"), int(keep.sum())
-    slope = np.polyfit(np.log(s[keep]), np.log(t[keep]), 1)[0]
-    return float(slope), int(keep.sum())
-
-
-# ---------------------------------------------------------------------------------------
-# inputs
-
-
-def expression_specs(n: int, seed: int = 0) -> list[list[tuple[str, float]]]:
-    """n shapes as [(expression, weight), ...]: datasets.EXPRESSIONS at weight 1 first, then
-    seeded distinct pairs of them at BLEND_WEIGHT each (see the module docstring)."""
-    from . import datasets
-
-    ex = datasets.EXPRESSIONS
-    specs = [[(e, 1.0)] for e in ex[:n]]
-    if n > len(ex):
-        pairs = [(i, j) for i in range(len(ex)) for j in range(i + 1, len(ex))]
-        if n - len(ex) > len(pairs):
-            raise ValueError(f"at most {len(ex) + len(pairs)} shapes, asked for {n}")
-        order = np.random.default_rng(seed).permutation(len(pairs))[: n - len(ex)]
-        specs += [[(ex[pairs[k][0]], BLEND_WEIGHT), (ex[pairs[k][1]], BLEND_WEIGHT)] for k in order]
-    return specs
-
-
-def spec_name(spec: list[tuple[str, float]]) -> str:
-    return "+".join(e if w == 1.0 else f"{w:g}*{e}" for e, w in spec)
-
-
-def face_arrays(specs, target_vertices: int | None = None, seed: int = 0) -> dict:
-    """The two ICT collections as arrays: {va (n, nv, 3), fa (m, 3), vb, fb, perm (nv,),
-    names}. A / B are the identities of datasets.ict_face_collections (A: +2.5 id0, B: -2.5 id0
-    + 2 id1) in the expressions `specs`; target_vertices resamples the face (resampled()
-    computed on A's first shape, applied to all); B's vertex order is shuffled with `seed`,
-    perm[j] = vertex of A for vertex j of B."""
-    from . import datasets
-
-    base = datasets.face_vertices({})
-    faces = datasets.face_faces()
-    deltas = {e: datasets.face_vertices({}, e) - base for spec in specs for e, _ in spec}
-    ida, idb = datasets.face_vertices({0: 2.5}), datasets.face_vertices({0: -2.5, 1: 2.0})
-    va = [ida + sum(w * deltas[e] for e, w in spec) for spec in specs]
-    vb = [idb + sum(w * deltas[e] for e, w in spec) for spec in specs]
-    if target_vertices is not None:
-        rs = resampled(va[0], faces, int(target_vertices))
-        va, vb, faces = [rs.apply(v) for v in va], [rs.apply(v) for v in vb], rs.faces
-    vb, fb, perm = datasets.shuffled(vb, faces, seed)
-    return {"va": np.stack(va), "fa": faces, "vb": np.stack(vb), "fb": fb, "perm": perm,
-            "names": np.array([spec_name(s) for s in specs])}
-
-
-# ---------------------------------------------------------------------------------------
-# one configuration in a fresh subprocess
-
-
-def _maxrss_mib() -> float:
-    """Peak resident set size of this process so far, MiB.
-
-    Linux: VmHWM of /proc/self/status, the high-water mark of this program's own address
-    space (ru_maxrss is not used there: Linux carries the parent's RSS at fork over into the
-    child's ru_maxrss across exec, so a child would report at least its parent's size).
-    Elsewhere: ru_maxrss (KiB on Linux/BSD, bytes on macOS)."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return float(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return r / (1024.0 * 1024.0) if sys.platform == "darwin" else r / 1024.0
-
-
-def worker(config: dict) -> dict:
-    """Run the pipeline on config["inputs"] (a face_arrays .npz) in this process and return
-    the stage seconds, peak memory (MiB) and sanity numbers (see the module docstring).
-    config: {inputs, correspond (bool), rhm (bool), certify (bool)}."""
-    t_start = time.perf_counter()
-    import cvxpy  # noqa: F401  (the certificate's solver: part of the baseline, not of the method)
-    import robust_laplacian  # noqa: F401
-    import scipy.sparse.linalg  # noqa: F401
-
-    repo = str(Path(__file__).resolve().parents[1])
-    if repo not in sys.path:
-        sys.path.insert(0, repo)
-    from core.collection import Collection
-    from core.correspondence import correspond, refine_with_rhm
-    from core.laplacian import SpectralCache
-    from core.matching import match_collections
-    from core.mesh import Mesh
-    from core.settings import MethodSettings
-
-    rss_imports = _maxrss_mib()
-    with np.load(config["inputs"]) as z:
-        va, fa, vb, fb, perm = z["va"], z["fa"], z["vb"], z["fb"], z["perm"]
-    A = Collection([Mesh(v, fa, name=f"A{i}") for i, v in enumerate(va)], name="ictA")
-    B = Collection([Mesh(v, fb, name=f"B{i}") for i, v in enumerate(vb)], name="ictB")
-    del va, vb
-    rss_inputs = _maxrss_mib()
-    t_setup = time.perf_counter() - t_start
-
-    settings = MethodSettings()
-    cache = SpectralCache(settings.laplacian)
-    t0 = time.perf_counter()
-    match = match_collections(A, B, settings, cache=cache, certify=bool(config.get("certify", True)))
-    t_match = time.perf_counter() - t0
-    st = dict(cache.stats)
-    tm = match.timings_s  # shape_differences includes its laplacians and eigenbases
-    stages = {
-        "laplacians": tm["laplacians"], "eigenbases": tm["eigenbases"],
-        "shape_differences_rest": tm["shape_differences"] - tm["laplacians"] - tm["eigenbases"],
-        "alignment": tm["alignment"], "certificate": tm.get("certificate", float("nan")),
-        "match_wall": t_match,
-    }
-    res = {"n_shapes": len(A), "n_vertices": int(A.shapes[0].n_vertices), "n_faces": int(len(fa)),
-           "accuracy": float(np.mean([a == b for a, b in match.matches])),
-           "base_pair": [int(x) for x in match.base_pair], "dimension": int(match.dimension),
-           "inner_product": match.inner_product, "base_rounds": len(match.base_history),
-           "match_timings_s": dict(tm), "cache_stats_match": st}
-    rss_match = _maxrss_mib()
-    wall = t_match
-    if config.get("correspond", True):
-        t0 = time.perf_counter()
-        corr = correspond(A, B, match, settings, cache=cache)
-        t_corr = time.perf_counter() - t0
-        tc = corr.timings_s
-        stages["intermap"] = tc["intermap_solve"] + tc["icp"] + tc["zoomout"]
-        stages["pointmap"] = tc["pointmap"]
-        stages["correspond_other"] = t_corr - stages["intermap"] - stages["pointmap"]
-        stages["correspond_wall"] = t_corr
-        wall += t_corr
-        res["correspond_timings_s"] = dict(tc)
-        ia, ib = corr.base_pair
-        pm = corr.base_map
-        res["p2p_error"] = _p2p_error(A.shapes[ia], pm, perm) if ia == ib else float("nan")
-        rss_corr = _maxrss_mib()
-        if config.get("rhm", False):
-            t0 = time.perf_counter()
-            pm2 = refine_with_rhm(A.shapes[ia], B.shapes[ib], pm, cache, settings, None, ia, ib)
-            stages["rhm"] = time.perf_counter() - t0
-            res["p2p_error_rhm"] = _p2p_error(A.shapes[ia], pm2, perm) if ia == ib else float("nan")
-            res["peak_with_rhm_mib"] = _maxrss_mib()
-    else:
-        rss_corr = rss_match
-    stages["wall"] = wall
-    res.update(stages=stages, setup_s=t_setup, rss_imports_mib=rss_imports, rss_inputs_mib=rss_inputs,
-               peak_match_mib=rss_match, peak_mib=rss_corr, above_baseline_mib=rss_corr - rss_inputs,
-               rhm_above_baseline_mib=res.get("peak_with_rhm_mib", float("nan")) - rss_inputs)
-    return res
-
-
-def _p2p_error(mesh_A, pm, perm: np.ndarray) -> float:
-    """Mean Euclidean distance / sqrt(area of A) between where each B vertex is mapped on A
-    and its true vertex perm[j] (a cheap sanity number; not the geodesic error)."""
-    p = np.einsum("nk,nkd->nd", pm.barycentric, mesh_A.vertices[mesh_A.faces[pm.triangles]])
-    return float(np.linalg.norm(p - mesh_A.vertices[perm], axis=1).mean() / np.sqrt(mesh_A.total_area()))
-
-
-def thread_env() -> dict:
-    """os.environ with one BLAS/OpenMP thread (OMP, OpenBLAS, MKL)."""
-    env = dict(os.environ)
-    env.update({k: "1" for k in THREAD_VARS})
-    return env
-
-
-def run_configuration(arrays: dict, directory: str | os.PathLike, *, correspond: bool = True,
-                      rhm: bool = False, certify: bool = True, timeout: float = WORKER_TIMEOUT_S) -> dict:
-    """Write `arrays` (face_arrays) to directory, run worker() on them in a fresh
-    `python -m evaluation.scaling --worker` subprocess with thread_env(), and return its
-    result plus load_avg (os.getloadavg() before) and process_s (the subprocess's wall)."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    inputs = d / "inputs.npz"
-    np.savez(inputs, **{k: v for k, v in arrays.items() if k != "names"})
-    cfg = d / "config.json"
-    cfg.write_text(json.dumps({"inputs": str(inputs), "correspond": correspond, "rhm": rhm, "certify": certify}))
-    load = os.getloadavg()
-    t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "evaluation.scaling", "--worker", str(cfg)],
-                          cwd=str(Path(__file__).resolve().parents[1]), env=thread_env(),
-                          capture_output=True, text=True, timeout=timeout)
-    elapsed = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise RuntimeError(f"scaling worker failed on {inputs} (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"scaling worker printed no result on {inputs}:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
-    res = json.loads(lines[-1])
-    res.update(load_avg=list(load), process_s=elapsed)
-    inputs.unlink()
-    return res
-
-
-def _worker_main(argv: list[str]) -> int:
-    if len(argv) != 2 or argv[0] != "--worker":
-        print("usage: python -m evaluation.scaling --worker CONFIG.json", file=sys.stderr)
-        return 2
-    res = worker(json.loads(Path(argv[1]).read_text()))
-    print(json.dumps(res, default=float), flush=True)
-    return 0
 
 
 # ---------------------------------------------------------------------------------------
@@ -318,96 +95,6 @@ def add_arguments(parser) -> None:
                         help=f"seconds per configuration before it is recorded as timed out (default {WORKER_TIMEOUT_S})")
     parser.add_argument("--reuse", action="store_true",
                         help="reuse the per-configuration results already in <out>/scaling/runs/ (same options)")
-
-
-def _fmt_load(load) -> str:
-    return "/".join(f"{x:.1f}" for x in load)
-
-
-def _stage_rows(results: list[dict], size_key: str) -> list[list]:
-    rows = []
-    for r in results:
-        st = r["stages"]
-        row = [r[size_key] if size_key != "n_shapes" else r["n_shapes"],
-               r["n_vertices"] if size_key == "n_shapes" else r["n_shapes"]]
-        row += [st.get(key, float("nan")) for _, key in STAGES]
-        rows.append(row)
-    return rows
-
-
-def _memory_rows(results: list[dict], size_key: str) -> list[list]:
-    rows = []
-    for r in results:
-        rows.append([r[size_key], r["rss_imports_mib"], r["rss_inputs_mib"], r["peak_match_mib"], r["peak_mib"],
-                     r["above_baseline_mib"], r.get("peak_with_rhm_mib", float("nan")),
-                     r["rhm_above_baseline_mib"], r["accuracy"], r["dimension"], r["base_rounds"],
-                     r["cache_stats_match"]["eigenbasis_n"], r.get("p2p_error", float("nan")),
-                     r.get("p2p_error_rhm", float("nan")), r["process_s"], _fmt_load(r["load_avg"])])
-    return rows
-
-
-def _growth(results: list[dict], size_key: str) -> dict:
-    sizes = [r[size_key] for r in results]
-    out = {}
-    for title, key in STAGES:
-        times = [r["stages"].get(key, float("nan")) for r in results]
-        out[key] = growth_exponent(sizes, times)
-    out["memory"] = growth_exponent(sizes, [r["above_baseline_mib"] for r in results], min_time=1.0)
-    return out
-
-
-def _label_axes(ax, xlabel: str, ylabel: str, legend_size: int) -> None:
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=legend_size)
-
-
-def _saved(plt, fig, out, name: str, title: str) -> Path:
-    """Title, save as out.figure_path(name) and close the figure; returns the path."""
-    fig.suptitle(title)
-    fig.tight_layout()
-    p = out.figure_path(name)
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
-
-
-def _plot(out, axes: list[tuple[str, str, list[dict]]]) -> list[Path]:
-    from .report import pyplot
-
-    plt = pyplot()
-    paths = []
-    fig, axs = plt.subplots(1, len(axes), figsize=(6.5 * len(axes), 5), squeeze=False)
-    for ax, (label, size_key, results) in zip(axs[0], axes):
-        sizes = np.array([r[size_key] for r in results], float)
-        colors = plt.get_cmap("tab20").colors
-        for i, (title, key) in enumerate(STAGES):
-            t = np.array([r["stages"].get(key, np.nan) for r in results], float)
-            ok = np.isfinite(t) & (t > 0)
-            if ok.sum() == 0:
-                continue
-            slope, _ = growth_exponent(sizes, t)
-            lbl = f"{title} (~{label[0]}^{slope:.2f})" if np.isfinite(slope) else title
-            if key == "wall":
-                ax.loglog(sizes[ok], t[ok], "k-s", label=lbl, lw=2.5)
-            else:
-                ax.loglog(sizes[ok], t[ok], "o-", color=colors[2 * i], label=lbl, lw=1.2)
-        _label_axes(ax, label, "seconds (upper bounds: shared machine)", 7)
-    paths.append(_saved(plt, fig, out, "scaling_time", "shapecoll: time per stage (1 BLAS thread)"))
-    fig, axs = plt.subplots(1, len(axes), figsize=(6.5 * len(axes), 5), squeeze=False)
-    for ax, (label, size_key, results) in zip(axs[0], axes):
-        sizes = np.array([r[size_key] for r in results], float)
-        for key, lbl in (("peak_mib", "peak total"), ("above_baseline_mib", "peak above baseline"),
-                         ("peak_with_rhm_mib", "peak total with RHM"),
-                         ("rhm_above_baseline_mib", "above baseline with RHM"), ("rss_inputs_mib", "baseline")):
-            m = np.array([r.get(key, np.nan) for r in results], float)
-            ok = np.isfinite(m)
-            if ok.any():
-                ax.loglog(sizes[ok], m[ok], "o-", label=lbl)
-        _label_axes(ax, label, "MiB (peak RSS of a fresh subprocess)", 8)
-    paths.append(_saved(plt, fig, out, "scaling_memory", "shapecoll: peak memory"))
-    return paths
 
 
 def run(args, out) -> int:
