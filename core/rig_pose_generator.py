@@ -24,6 +24,9 @@ rotation bookkeeping, on arrays:
   core.retarget.retarget_basis (shapecoll_addon.rig_poses.basis_from_rotations) turns into
   pose-bone bases.
 
+Skeleton, bone_role and segment_distances live in rig_skeleton.py, the path and
+world_rotations in rig_pose_path.py; all are importable from here.
+
 Roles and sides come from the bone names as core.bone_map reads them (Mixamo, Rigify,
 Unreal, DAZ... conventions). A rotation W "relative to rest" of bone b maps its rest
 orientation to its posed one in one space: posed_b = W_b rest_b. Angles are degrees.
@@ -34,16 +37,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bone_map import parse_bone_name
 from .errors import ShapeCollError
 from .retarget import hierarchy_order
+from .rig_pose_path import _path, key_count, segment_lengths, world_rotations  # noqa: F401
+from .rig_skeleton import DEFAULT_RADIUS, POSED_ROLES, Skeleton, bone_role, segment_distances  # noqa: F401
 
 DEFAULT_POSES = 12
 MIN_POSES, MAX_POSES = 2, 40
 POOL_FACTOR = 8  # candidates per wanted pose
 CLEARANCE = 0.9  # posed bone-bone distance >= CLEARANCE * min(rest distance, r_i + r_j)
-DEFAULT_RADIUS = 0.04  # capsule radius of a bone (unit height) when no mesh tells it
-POSED_ROLES = ("spine", "neck", "head", "clavicle", "upper_arm", "forearm", "hand", "thigh", "shin", "foot")
 GROUPS = ("spine", "head", "arm.L", "arm.R", "leg.L", "leg.R")
 QUIET = 0.2  # amplitude of the body parts a pose leaves (nearly) alone
 # ranges in degrees per role and motion (relative to the parent, in the rest pose's axes; the
@@ -61,20 +63,6 @@ RANGES = {
     "shin": {"flex": (0, 95)},
     "foot": {"up": (-30, 30)},
 }
-
-# core.bone_map's canonical parts -> roles of the poses; other parts (pelvis, fingers, toes,
-# eyes, jaw, end/twist/segment bones) are not posed
-_ROLES = {"spine": "spine", "neck": "neck", "head": "head", "clavicle": "clavicle", "upperarm": "upper_arm",
-          "forearm": "forearm", "hand": "hand", "thigh": "thigh", "shin": "shin", "foot": "foot"}
-
-
-def bone_role(name: str) -> str | None:
-    """One of POSED_ROLES or None, from a bone name (core.bone_map.parse_bone_name: main bones
-    of the spine, neck, head and limbs; twist, segment and end bones follow their main bone)."""
-    key = parse_bone_name(name)
-    if key is None or key.sub:
-        return None
-    return _ROLES.get(key.part)
 
 
 # ----------------------------------------------------------------------------- rotations
@@ -95,72 +83,6 @@ def swing(d: np.ndarray, toward: np.ndarray, degrees: float) -> np.ndarray:
     if np.linalg.norm(ax) < 1e-9:
         ax = np.cross(d, [1.0, 0, 0]) if abs(d[0]) < 0.9 else np.cross(d, [0, 1.0, 0])
     return axis_angle(ax, degrees)
-
-
-# ----------------------------------------------------------------------------- skeletons
-
-@dataclass
-class Skeleton:
-    """One rig's bones (in bone-pair order) in its character frame (X left, Y back, Z up),
-    scaled to unit height with the root head at the origin.
-
-    names (m,); parents (m,) index into these bones or -1; heads, ends (m, 3): where each bone
-    starts and ends (ends: the mean head of its children, or its tail); roles (m,) POSED_ROLES
-    entry or None (bone_role); sides (m,) +1/-1/0; radii (m,): capsule radius per bone (unit
-    height; DEFAULT_RADIUS where unknown)."""
-
-    names: list
-    parents: np.ndarray
-    heads: np.ndarray
-    ends: np.ndarray
-    roles: list
-    sides: np.ndarray
-    radii: np.ndarray = None
-
-    def __post_init__(self):
-        m = len(self.names)
-        self.parents = np.asarray(self.parents, np.int64)
-        self.heads, self.ends = np.asarray(self.heads, float), np.asarray(self.ends, float)
-        self.sides = np.asarray(self.sides, np.int8)
-        self.radii = (np.full(m, DEFAULT_RADIUS) if self.radii is None else np.asarray(self.radii, float))
-        for name, a, shape in (("parents", self.parents, (m,)), ("heads", self.heads, (m, 3)),
-                               ("ends", self.ends, (m, 3)), ("sides", self.sides, (m,)), ("radii", self.radii, (m,))):
-            if a.shape != shape:
-                raise ShapeCollError(f"skeleton: {name} has shape {a.shape}, expected {shape}")
-        if len(self.roles) != m:
-            raise ShapeCollError(f"skeleton: {len(self.roles)} roles for {m} bones")
-
-    @classmethod
-    def from_world(cls, names, parents, heads, ends, frame: np.ndarray, roles=None, sides=None,
-                   radii=None) -> "Skeleton":
-        """Bones given in world space (heads, ends (m, 3)) moved into the character frame
-        (columns of `frame`, core.retarget.character_frame), root (first bone without parent)
-        at the origin, unit height; radii (world units) are scaled the same way. roles / sides
-        default to what the names say (bone_role, core.bone_map.side_of)."""
-        heads, ends = np.asarray(heads, float), np.asarray(ends, float)
-        parents = np.asarray(parents, np.int64)
-        root = heads[int(np.flatnonzero(parents < 0)[0])]
-        h = (heads - root) @ frame
-        e = (ends - root) @ frame
-        height = float(np.ptp(np.concatenate([h, e])[:, 2]))
-        if height <= 0:
-            raise ShapeCollError("skeleton: the rest skeleton has no height")
-        from .bone_map import side_of
-
-        roles = [bone_role(n) for n in names] if roles is None else list(roles)
-        sides = np.array([side_of(n) for n in names]) if sides is None else sides
-        return cls(list(names), parents, h / height, e / height, roles, sides,
-                   None if radii is None else np.asarray(radii, float) / height)
-
-    def posed_joints(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(heads, ends) (m, 3) of the skeleton posed by rotations relative to rest W (m, 3, 3),
-        the root head fixed."""
-        P, E = np.empty_like(self.heads), np.empty_like(self.ends)
-        for b in hierarchy_order(self.parents):
-            p = int(self.parents[b])
-            P[b] = self.heads[b] if p < 0 else P[p] + W[p] @ (self.heads[b] - self.heads[p])
-            E[b] = P[b] + W[b] @ (self.ends[b] - self.heads[b])
-        return P, E
 
 
 # ----------------------------------------------------------------------------- poses
@@ -185,24 +107,6 @@ class PoseSet:
     @property
     def n(self) -> int:
         return int(len(self.rotations))
-
-
-def segment_distances(P0, P1, Q0, Q1) -> np.ndarray:
-    """Closest distances between segments P0P1 and Q0Q1 (arrays (k, 3))."""
-    d1, d2, r = P1 - P0, Q1 - Q0, P0 - Q0
-    a = np.einsum("ij,ij->i", d1, d1)
-    e = np.einsum("ij,ij->i", d2, d2)
-    f = np.einsum("ij,ij->i", d2, r)
-    c = np.einsum("ij,ij->i", d1, r)
-    b = np.einsum("ij,ij->i", d1, d2)
-    denom = a * e - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(denom > 1e-12, np.clip((b * f - c * e) / denom, 0, 1), 0.0)
-        t = np.where(e > 1e-12, (b * s + f) / e, 0.0)
-        s = np.where(t < 0, np.where(a > 1e-12, np.clip(-c / a, 0, 1), 0.0), s)
-        s = np.where(t > 1, np.where(a > 1e-12, np.clip((b - c) / a, 0, 1), 0.0), s)
-    t = np.clip(t, 0, 1)
-    return np.linalg.norm(P0 + d1 * s[:, None] - Q0 - d2 * t[:, None], axis=1)
 
 
 class _Clearance:
@@ -393,51 +297,3 @@ def generate_poses(a: Skeleton, b: Skeleton | None = None, n: int = DEFAULT_POSE
     spread = {"min_distance": float(np.min(D)), "median_distance": float(np.median(D)), "keys": n_keys}
     names = list(a.names) if b is None else list(zip(a.names, b.names))
     return PoseSet(rot, names, posed, spread, len(cands) + rejected, rejected, int(seed))
-
-
-def key_count(n: int) -> int:
-    """Key poses of a path of n poses: about one in three (at least 2)."""
-    return max(2, int(round(n / 3)))
-
-
-def segment_lengths(n: int, n_keys: int) -> list[int]:
-    """Poses per segment of the path rest -> key 1 -> ... -> key n_keys (as even as can be)."""
-    base, extra = divmod(int(n), int(n_keys))
-    return [base + (1 if k < extra else 0) for k in range(n_keys)]
-
-
-def _local(W: np.ndarray, parents: np.ndarray) -> np.ndarray:
-    """Rotations relative to rest W (m, 3, 3) as rotations relative to the parent's."""
-    p = np.asarray(parents)
-    L = W.copy()
-    has = p >= 0
-    L[has] = np.swapaxes(W[p[has]], -1, -2) @ W[has]
-    return L
-
-
-def _path(keys: list, lengths: list, parents: np.ndarray) -> list:
-    """Poses along rest = keys[0] -> keys[1] -> ...: segment k holds lengths[k] poses, evenly
-    spaced, the last one keys[k + 1]; each bone's rotation relative to its parent is
-    interpolated (slerp), so a chain bends smoothly from one key to the next."""
-    from scipy.spatial.transform import Rotation, Slerp
-
-    out = []
-    for k, steps in enumerate(lengths):
-        La, Lb = _local(keys[k], parents), _local(keys[k + 1], parents)
-        ts = np.arange(1, steps + 1) / steps
-        Lt = np.stack([Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([x, y])))(ts).as_matrix()
-                       for x, y in zip(La, Lb)], axis=1)  # (steps, m, 3, 3)
-        for L in Lt:
-            W = np.empty_like(L)
-            for bone in hierarchy_order(parents):
-                q = int(parents[bone])
-                W[bone] = L[bone] if q < 0 else W[q] @ L[bone]
-            out.append(W)
-    return out
-
-
-def world_rotations(poses: PoseSet, frame: np.ndarray) -> np.ndarray:
-    """(n, m, 3, 3) the poses' rotations relative to rest in world space for the rig whose
-    character frame (core.retarget.character_frame, world space) is `frame`."""
-    F = np.asarray(frame, float)
-    return F @ poses.rotations @ F.T
