@@ -41,7 +41,7 @@ def candidate_pairs(match, n_max: int | None = None) -> list[tuple[int, int]]:
     n_max (None: MAX_CANDIDATES) in all."""
     n_max = MAX_CANDIDATES if n_max is None else n_max
     pairs = [tuple(int(x) for x in p) for p in match.matches]
-    dist = list(getattr(match, "pair_distances", []) or [])
+    dist = list(match.pair_distances)
     order = np.argsort(dist, kind="stable") if len(dist) == len(pairs) else np.arange(len(pairs))
     base = tuple(int(x) for x in match.base_pair)
     out = [base] if base in pairs else []
@@ -85,8 +85,8 @@ def searches_base(A: Collection, B: Collection, match, max_vertices: int = MAX_V
     ia, ib = (int(x) for x in match.base_pair)
     if len(match.matches) < 2 or max(A.shapes[ia].n_vertices, B.shapes[ib].n_vertices) > max_vertices:
         return False
-    da, db = getattr(match, "differences_a", None), getattr(match, "differences_b", None)
-    if da is None or db is None:
+    da, db = match.differences_a, match.differences_b
+    if da is None or db is None:  # a match with no shape differences (core.two_shape.pair_match)
         return True
     return spectral_mismatch(da.basis.eigenvalues, db.basis.eigenvalues) < SPECTRA_AGREE
 

@@ -48,9 +48,9 @@ def report_of(res: pipeline.PipelineResult, sample_a, sample_b, settings: Method
             "alignment_error": float(m.alignment_error),
             "base_pair": [sample_a.labels[base[0]], sample_b.labels[base[1]]],
             "dense_base_pair": [sample_a.labels[base[0]], sample_b.labels[base[1]]],
-            "dense_base_searched": bool(getattr(corr, "dense_base_searched", False)),
+            "dense_base_searched": bool(corr.dense_base_searched),
             "dense_base_scores": [[sample_a.labels[a], sample_b.labels[b], float(v)]
-                                  for (a, b), v in getattr(corr, "dense_base_scores", {}).items()],
+                                  for (a, b), v in corr.dense_base_scores.items()],
             "labels_written": res.mode == "collection",
             "core": {"inner_product": m.inner_product, "inner_product_reason": m.inner_product_reason,
                      "dimension": int(m.dimension), "optimality_gap": _finite(m.optimality_gap),

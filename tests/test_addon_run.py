@@ -196,6 +196,33 @@ def test_shape_keys_both_sides_key_labels():
     assert r["written"]["key_properties"][0] == f'bpy.data.shape_keys["{key.name}"]["shapecoll_matched"]'
 
 
+
+def test_report_reads_the_core_result_fields_directly():
+    """report_of reads the PipelineResult's fields (no getattr defaults): the dense-base keys
+    are the CorrespondenceResult's, and a result missing one fails loudly."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from shapecoll_addon.core import pipeline
+    from shapecoll_addon.core.settings import MethodSettings
+
+    fresh_scene()
+    keys = ["smile", "frown", "puff", "blink", "sneer"]
+    src = shape_key_blob("FaceA", keys=keys)
+    tgt = shape_key_blob("FaceB", radius=0.35, rings=26, segments=11, keys=keys)
+    a, b, _ = ops_run.sample_pair(bpy.context, src, tgt, {"mode": "SHAPE_KEYS"}, {"mode": "SHAPE_KEYS"})
+    settings = MethodSettings()
+    res = pipeline.run_pipeline(a.collection(), b.collection(), settings)
+    rep = ops_run.report_of(res, a, b, settings, [])
+    corr = res.correspondence
+    assert rep["dense_base_searched"] is bool(corr.dense_base_searched)
+    assert [(s, t) for s, t, _ in rep["dense_base_scores"]] == [(a.labels[i], b.labels[j])
+                                                               for i, j in corr.dense_base_scores]
+    assert len(rep["dense_base_scores"]) >= 1
+    stripped = SimpleNamespace(**{k: v for k, v in vars(corr).items() if k != "dense_base_scores"})
+    with pytest.raises(AttributeError, match="dense_base_scores"):
+        ops_run.report_of(dataclasses.replace(res, correspondence=stripped), a, b, settings, [])
+
 def test_match_step_from_stored_samples_after_reload(ran):
     """Match & Map alone runs on the samples stored in the .blend (no re-sampling)."""
     bpy.ops.wm.open_mainfile(filepath=ran["path"])

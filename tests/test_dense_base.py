@@ -41,6 +41,14 @@ def test_candidates_start_with_the_matching_base_pair_then_by_pair_distance():
     assert dense_base.candidate_pairs(m, 10) == [(3, 3), (1, 0), (2, 2), (0, 1)]
 
 
+
+def test_candidates_read_the_match_fields_directly():
+    """A match without pair_distances (a MatchResult always has them) is an error, not
+    silently the match order."""
+    m = SimpleNamespace(matches=[(0, 1), (1, 0)], base_pair=(0, 1))
+    with pytest.raises(AttributeError, match="pair_distances"):
+        dense_base.candidate_pairs(m)
+
 def test_pose_fit_residual_is_zero_for_the_true_map_and_large_for_a_wrong_one():
     A, B, perm = isometric_pair(n_shapes=4, level=3, seed=0)
     pairs = [(i, i) for i in range(4)]
