@@ -79,12 +79,17 @@ def agreement_line(props) -> str:
     return text
 
 
-class SHAPECOLL_PT_main(bpy.types.Panel):
-    bl_label = "ShapeColl"
-    bl_idname = "SHAPECOLL_PT_main"
+class _SidebarPanel:
+    """Where the ShapeColl panels sit: the "ShapeColl" tab of the 3D View sidebar."""
+
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "ShapeColl"
+
+
+class SHAPECOLL_PT_main(_SidebarPanel, bpy.types.Panel):
+    bl_label = "ShapeColl"
+    bl_idname = "SHAPECOLL_PT_main"
 
     def draw(self, context):
         layout = self.layout
@@ -125,12 +130,9 @@ class SHAPECOLL_PT_main(bpy.types.Panel):
             layout.template_list("SHAPECOLL_UL_pairs", "", props, "pairs", props, "pairs_index", rows=6)
 
 
-class SHAPECOLL_PT_settings(bpy.types.Panel):
+class SHAPECOLL_PT_settings(_SidebarPanel, bpy.types.Panel):
     bl_label = "Method Settings"
     bl_idname = "SHAPECOLL_PT_settings"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "ShapeColl"
     bl_parent_id = "SHAPECOLL_PT_main"
     bl_options = {"DEFAULT_CLOSED"}
 

@@ -45,7 +45,7 @@ from .core.texture_quality import texture_quality
 from .core.uv_transfer import transfer_corner_uvs, uv_islands
 from .uv_inputs import (MAX_UV_MAPS, UVWriteError, _pointmap_arrays, _source_materials,  # noqa: F401
                         check_transfer)
-from .uv_materials import _bake_source_texture, _material_indices, _material_reading
+from .uv_materials import _bake_source_texture, _material_indices, _material_reading, _set_materials
 
 
 def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name=None, assign_material=False,
@@ -152,10 +152,7 @@ def _roll_back(undo) -> None:
         n_old = len(render)
         while len(me.uv_layers) > n_old:
             me.uv_layers.remove(me.uv_layers[len(me.uv_layers) - 1])
-        me.materials.clear()
-        for m in mats:
-            me.materials.append(m)
-        me.polygons.foreach_set("material_index", mi)
+        _set_materials(me, mats, mi)
         me.uv_layers.active_index = active_index
         for u, r in zip(me.uv_layers, render):
             u.active_render = r

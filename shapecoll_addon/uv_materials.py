@@ -44,6 +44,15 @@ def _material_indices(me) -> np.ndarray:
     return mi
 
 
+def _set_materials(me, mats, indices) -> None:
+    """Give mesh `me` exactly the materials `mats` (slot order) and its polygons the material
+    indices `indices` (P,) int32."""
+    me.materials.clear()
+    for m in mats:
+        me.materials.append(m)
+    me.polygons.foreach_set("material_index", indices)
+
+
 # ----------------------------------------------------------------------------- bake
 
 def _bake_material(src_mat, uv_name: str, image):
@@ -87,18 +96,14 @@ def _bake_source_texture(context, sample, parts, uv_name, mats, face_mat, size) 
             o.select_set(False)
         for p, ob in zip(sample.parts, parts):
             me = ob.data
-            mi = np.zeros(len(me.polygons), np.int32)
-            me.polygons.foreach_get("material_index", mi)
+            mi = _material_indices(me)
             own_uv = [u.name for u in me.uv_layers if u.name != uv_name]
             active_uv = me.uv_layers.active.name if me.uv_layers.active else None
             if active_uv == uv_name:
                 active_uv = own_uv[0]
             saved.append((ob, list(me.materials), mi, me.uv_layers.active.name))
-            me.materials.clear()
-            for m in temp:
-                me.materials.append(m)
             fm = face_mat[p.poly_start:p.poly_start + p.poly_count]
-            me.polygons.foreach_set("material_index", np.where(fm >= 0, fm, 0).astype(np.int32))
+            _set_materials(me, temp, np.where(fm >= 0, fm, 0).astype(np.int32))
             me.uv_layers.active = me.uv_layers[active_uv]
             ob.select_set(True)
         view_layer.objects.active = parts[0]
@@ -111,10 +116,7 @@ def _bake_source_texture(context, sample, parts, uv_name, mats, face_mat, size) 
     finally:
         for ob, old_mats, mi, active_uv in saved:
             me = ob.data
-            me.materials.clear()
-            for m in old_mats:
-                me.materials.append(m)
-            me.polygons.foreach_set("material_index", mi)
+            _set_materials(me, old_mats, mi)
             me.uv_layers.active = me.uv_layers[active_uv]
             ob.select_set(False)
         for m in temp:
