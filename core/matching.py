@@ -154,7 +154,7 @@ def check_shapes_vary(col: Collection) -> None:
 def match_collections(A: Collection, B: Collection, settings: MethodSettings | None = None, *,
                       cache: SpectralCache | None = None, progress=None,
                       initial_base: tuple[int, int] | None = None, certify: bool = True,
-                      reselect: bool = True) -> MatchResult:
+                      reselect: bool = True, on_base=None) -> MatchResult:
     """Match the shapes of A (source) and B (target); see the module docstring.
 
     initial_base (a, b): the first base pair; None picks one at random with settings.seed.
@@ -163,6 +163,8 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     reselect: False keeps initial_base for the one round (a base pair known to correspond:
     the rest poses of generated rig poses, core.rig_pose_pairs).
     progress(stage, fraction) is called during long steps and may raise Cancelled.
+    on_base(final base pair (a, b)): called once the base pair is final, before the
+    certificate (core.proxy starts the full base shapes' eigenbasis in a worker there).
     """
     settings = settings or MethodSettings()
     if settings.inner_product not in INNER_PRODUCTS:
@@ -238,6 +240,8 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         probing, probes, base = True, probes + 1, fresh[0]
     report(progress, "alignment", 1.0)
     final_base, chosen, als = _best_round(rounds, swap)
+    if on_base is not None:
+        on_base(final_base)
     if certify and chosen.P.shape[1] == chosen.Q.shape[1]:
         t0 = time.perf_counter()
         report(progress, "certificate (PM-SDP)", 0.0)

@@ -95,9 +95,9 @@ def worker_main(inputs: str, outputs: str, kind: str, k: int | None = None) -> i
 
 class BasisPrefetch:
     """The Laplace operator and first k eigenpairs of one mesh built in a worker process
-    while this one does something else (core.proxy lifts one collection's shape differences
-    while the other's full base shape gets its eigenbasis: the two largest factorizations of
-    a game-character run side by side). `into(cache)` waits for the worker and stores both
+    while this one does something else (core.proxy starts B's full base shape as soon as the
+    matching's base pair is final, so it runs beside the certificate and A's lift: the two
+    largest factorizations of a game-character run side by side). `into(cache)` waits for the worker and stores both
     in the SpectralCache (the same arrays as built here: same code, same inputs); when the
     worker failed nothing is stored and the cache builds them as usual. `start` returns None
     when a worker does not pay or cannot run (one CPU, SHAPECOLL_WORKERS=1, no usable Python)."""

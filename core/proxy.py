@@ -125,26 +125,32 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
     if pa is None and pb is None:
         return match_collections(A, B, settings, cache=cache, progress=progress, **kwargs)
     t_proxy = time.perf_counter() - t0
-    m = match_collections(pa.collection if pa else A, pb.collection if pb else B, settings, cache=cache,
-                          progress=progress, **kwargs)
-    stats0 = dict(cache.stats)
-    t0 = time.perf_counter()
-    out = copy.copy(m)
-    prefetch = None
-    if lift and pa is not None and pb is not None:  # B's full base eigenbasis in a worker while A's is lifted
-        mb, kb = B.shapes[m.differences_b.base], m.differences_b.basis.k
-        if not cache.has_basis(mb, kb) and not cache.has_basis(A.shapes[m.differences_a.base], m.differences_a.basis.k) \
-                and mesh_key(mb) != mesh_key(A.shapes[m.differences_a.base]):
-            prefetch = BasisPrefetch.start(mb, cache.kind, kb)
+    prefetch = []  # B's full base eigenbasis, started in a worker once the base pair is final
+
+    def on_base(pair):
+        if lift and pa is not None and pb is not None:
+            mb, ma, k = B.shapes[int(pair[1])], A.shapes[int(pair[0])], int(settings.k1)
+            if not cache.has_basis(mb, k) and not cache.has_basis(ma, k) and mesh_key(mb) != mesh_key(ma):
+                prefetch.append(BasisPrefetch.start(mb, cache.kind, k))
+        if kwargs.get("on_base") is not None:
+            kwargs["on_base"](pair)
+
     try:
+        m = match_collections(pa.collection if pa else A, pb.collection if pb else B, settings, cache=cache,
+                              progress=progress, **{**kwargs, "on_base": on_base})
+        stats0 = dict(cache.stats)
+        t0 = time.perf_counter()
+        out = copy.copy(m)
         if lift and pa is not None:
             out.differences_a = lifted_differences(A, pa, m.differences_a, cache)
     except BaseException:  # a failure or a cancel (progress) stops the worker too
-        if prefetch is not None:
-            prefetch.cancel()
+        for p in prefetch:
+            if p is not None:
+                p.cancel()
         raise
-    if prefetch is not None:
-        prefetch.into(cache)
+    for p in prefetch:
+        if p is not None:
+            p.into(cache)
     if lift and pb is not None:
         out.differences_b = lifted_differences(B, pb, m.differences_b, cache)
     t_lift = time.perf_counter() - t0
