@@ -94,6 +94,18 @@ def _query_arrays(vertices, faces, points, face_subset, who: str):
     return v, f, pts, ids
 
 
+def _first_minimum(q: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Index (into q/d) of the lowest d of each run of equal q (q sorted ascending; of equal
+    values the first, NaN as +inf): what a stable lexsort by (q, d) picks, by one segmented
+    minimum instead of a sort."""
+    cost = np.where(np.isnan(d), np.inf, d)
+    starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
+    hit = np.flatnonzero(cost <= np.repeat(np.minimum.reduceat(cost, starts), np.diff(np.r_[starts, len(q)])))
+    first = np.ones(len(hit), bool)
+    first[1:] = q[hit[1:]] != q[hit[:-1]]
+    return hit[first]
+
+
 def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
                        face_subset: np.ndarray | None = None, n_candidates: int = 8):
     """Closest point on a triangle mesh for each query point (exact).
@@ -113,8 +125,11 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     rad = np.linalg.norm(tv - cen[:, None], axis=2).max(axis=1)
     tree = cKDTree(cen)
     kc = min(n_candidates, len(ids))
-    _, cand = tree.query(pts, k=kc)
+    dk, cand = tree.query(pts, k=kc)
     cand = np.asarray(cand).reshape(len(pts), kc)
+    # every triangle not among a query's kc candidates has its centroid at least the kc-th
+    # distance away (all tested when kc covers every triangle)
+    d_kth = np.asarray(dk, float).reshape(len(pts), kc)[:, -1] if kc < len(ids) else np.full(len(pts), np.inf)
     best_d = np.full(len(pts), np.inf)
     best_t = np.zeros(len(pts), np.int64)
     best_b = np.zeros((len(pts), 3))
@@ -122,9 +137,7 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     def test(qi, ti):
         q, bb = closest_points_on_triangles(pts[qi], tv[ti, 0], tv[ti, 1], tv[ti, 2])
         d = np.linalg.norm(q - pts[qi], axis=1)
-        # per query, the best of this batch
-        order = np.lexsort((d, qi))
-        first = order[np.r_[True, qi[order][1:] != qi[order][:-1]]]
+        first = _first_minimum(qi, d)  # per query, the best of this batch
         qf, df = qi[first], d[first]
         better = df < best_d[qf]
         best_d[qf[better]] = df[better]
@@ -142,12 +155,17 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
         for c in np.unique(cls):
             members = np.flatnonzero(cls == c)
             r_c = float(rad[members].max())
+            # a triangle of this class outside the candidates is at least d_kth - r_c away:
+            # only the queries whose bound is above that can find a closer one here
+            q_c = open_q[best_d[open_q] >= (d_kth[open_q] - r_c) * (1 - 1e-9)]
+            if not len(q_c):
+                continue
             sub_tree = tree if len(members) == len(ids) else cKDTree(cen[members])
-            lists = sub_tree.query_ball_point(pts[open_q], best_d[open_q] + r_c, return_sorted=False)
+            lists = sub_tree.query_ball_point(pts[q_c], best_d[q_c] + r_c, return_sorted=False)
             lens = np.fromiter((len(x) for x in lists), np.int64, len(lists))
             if not lens.sum():
                 continue
-            qi = np.repeat(open_q, lens)
+            qi = np.repeat(q_c, lens)
             ti = members[np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(lens.sum()))]
             keep = np.linalg.norm(cen[ti] - pts[qi], axis=1) - rad[ti] <= best_d[qi]
             if keep.any():
