@@ -193,13 +193,29 @@ def project_facing(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, 
     qn = np.asarray(normals, float).reshape(-1, 3)
     qn = qn / np.maximum(np.linalg.norm(qn, axis=1, keepdims=True), 1e-300)
     k = min(n_candidates, len(ids))
-    _, cand = cKDTree(tv.mean(axis=1)).query(pts, k=k)
+    cen = tv.mean(axis=1)
+    rad = np.linalg.norm(tv - cen[:, None], axis=2).max(axis=1)
+    dc, cand = cKDTree(cen).query(pts, k=k)
     cand = np.asarray(cand).reshape(len(pts), k)
-    qi = np.repeat(np.arange(len(pts)), k)
+    dc = np.asarray(dc, float).reshape(len(pts), k)
     ti = cand.ravel()
-    q, bary = closest_points_on_triangles(pts[qi], tv[ti, 0], tv[ti, 1], tv[ti, 2])
-    d = np.linalg.norm(q - pts[qi], axis=1)
-    d[np.einsum("ij,ij->i", fn[ti], qn[qi]) <= min_cos] = np.inf
+    facing = np.einsum("ij,ij->i", fn[ti], qn[np.repeat(np.arange(len(pts)), k)]) > min_cos
+    # the candidates are tested nearest centroid first; one whose centroid is farther than
+    # the best facing distance so far plus its radius cannot be closer, and is not tested
+    d = np.full(len(ti), np.inf)
+    bary = np.zeros((len(ti), 3))
+    first = min(k, 8)
+    test = facing.reshape(len(pts), k).copy()
+    test[:, first:] = False
+    for rnd in range(2):
+        if rnd == 1:
+            bound = d.reshape(len(pts), k)[:, :first].min(axis=1)
+            test = facing.reshape(len(pts), k) & (dc - rad[cand] <= bound[:, None] * (1 + 1e-9))
+            test[:, :first] = False
+        t = np.flatnonzero(test.ravel())
+        qi = t // k
+        q, bary[t] = closest_points_on_triangles(pts[qi], tv[ti[t], 0], tv[ti[t], 1], tv[ti[t], 2])
+        d[t] = np.linalg.norm(q - pts[qi], axis=1)
     d = d.reshape(len(pts), k)
     j = d.argmin(axis=1)
     pick = np.arange(len(pts)) * k + j
