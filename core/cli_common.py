@@ -27,7 +27,7 @@ def add_method_flags(parser) -> None:
     parser.add_argument("--alpha", type=float, default=None,
                         help=f"weight of the Laplacian-commutativity regularizer (default {d.alpha})")
     parser.add_argument("--laplacian", choices=LAPLACIANS, default=None,
-                        help=f"Laplacian: mesh, point_cloud, or auto (default {d.laplacian})")
+                        help=f"Laplacian: mesh, pieces, point_cloud, or auto (default {d.laplacian})")
 
 
 def method_settings(args, **fixed) -> MethodSettings:

@@ -10,9 +10,18 @@ triangles. The route taken here:
    input where the plain cotan Laplacian gives NaNs and a singular factorization.
    When the welded mesh still has several connected pieces (Mixamo robots: ~50 rigid
    segments), each piece would be intrinsically rigid under the animation and the
-   shape differences would see nothing; `kind="auto"` then uses the point-cloud Laplacian
-   of the same package, whose k-nearest-neighbour patches bridge the gaps between
-   neighbouring pieces, so bending a joint changes the operator.
+   shape differences would see nothing; `kind="auto"` then uses the "pieces" operator:
+   the mesh Laplacian of every piece plus, between DIFFERENT pieces only, the couplings
+   of the same package's point-cloud Laplacian, whose k-nearest-neighbour patches bridge
+   the gaps between neighbouring pieces, so bending a joint changes the operator.
+   The plain point-cloud Laplacian (`kind="point_cloud"`) also couples points of ONE
+   piece that touch in space but lie far apart on the surface (a hand on a hip, fingers
+   pressed together): on Michelle's frame 118 her hands touch (left index finger on
+   right thumb), and a few hundred such couplings gave her conformal shape difference
+   against frame 10 a norm of 615 (1.8-14 for her other frames; 1.3 with "pieces").
+   Couplings inside a piece come from its triangles, so self-contact adds none.
+   Contact between two different pieces is still coupled (X Bot's hand pieces on its body
+   at frame 260: the robots' conformal differences keep norms of 20-1300 either way).
 Everything is computed on welded vertices; `weld` maps every original vertex to its
 welded vertex, so results come back per original vertex by fancy indexing.
 """
@@ -32,6 +41,7 @@ from .mesh import Mesh
 WELD_TOLERANCE = 1e-6  # relative to the bounding-box diagonal
 EIGSH_EXTRA_VECTORS = 20  # Lanczos vectors beyond k (spectral_basis)
 EIGSH_TOL = 0.0  # machine precision: at 1e-10 a 7-fold sphere eigenvalue lost a copy
+KINDS = ("auto", "mesh", "pieces", "point_cloud")
 
 
 @dataclass
@@ -94,8 +104,9 @@ class LaplaceOperator:
 
     stiffness: (nw, nw) sparse symmetric PSD (the W of METHOD.md), mass: (nw,) lumped
     areas summing to 1 (the diagonal of S), weld: (n,) original -> welded vertex,
-    n_components: connected pieces of the welded mesh (zero eigenvalues of a mesh
-    Laplacian), kind: "mesh" or "point_cloud", scale: factor applied to coordinates.
+    n_components: connected pieces of the operator's graph (its zero eigenvalues: the
+    welded mesh's pieces for "mesh"), kind: "mesh", "pieces" or "point_cloud", scale:
+    factor applied to coordinates.
     """
 
     stiffness: sp.csr_matrix
@@ -111,20 +122,49 @@ class LaplaceOperator:
         return int(self.mass.shape[0])
 
 
-def connected_pieces(faces: np.ndarray, n: int) -> int:
-    """Number of connected pieces of the triangle mesh (faces (m, 3) over n vertices)."""
+def piece_labels(faces: np.ndarray, n: int) -> tuple[int, np.ndarray]:
+    """(number of connected pieces, (n,) piece of every vertex) of the triangle mesh
+    faces (m, 3) over n vertices (a vertex no face uses is a piece of its own)."""
     i = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
     j = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
     g = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    return int(csgraph.connected_components(g, directed=False)[0])
+    count, label = csgraph.connected_components(g, directed=False)
+    return int(count), label
+
+
+def connected_pieces(faces: np.ndarray, n: int) -> int:
+    """Number of connected pieces of the triangle mesh (faces (m, 3) over n vertices)."""
+    return piece_labels(faces, n)[0]
+
+
+def pieces_laplacian(verts: np.ndarray, faces: np.ndarray, n_neighbors: int = 30) -> tuple[sp.csr_matrix, np.ndarray]:
+    """(stiffness (n, n), mass (n,)) of a mesh in several pieces: the intrinsic-Delaunay
+    mesh Laplacian of every piece, plus the positive couplings of the point-cloud Laplacian
+    (n_neighbors) between vertices of different pieces, added as a graph Laplacian (so the
+    sum stays symmetric PSD with the constants as kernel). mass: the mesh's lumped areas.
+    A coupling between two vertices of one piece is dropped: that piece's triangles say how
+    they are connected, and a point-cloud patch across a self-contact would short-cut it."""
+    import robust_laplacian
+
+    n = len(verts)
+    Lm, Mm = robust_laplacian.mesh_laplacian(verts, faces)
+    Lp, _ = robust_laplacian.point_cloud_laplacian(verts, n_neighbors=n_neighbors)
+    _, piece = piece_labels(faces, n)
+    P = sp.triu(Lp, 1).tocoo()
+    bridge = (piece[P.row] != piece[P.col]) & (P.data < 0)
+    B = sp.coo_matrix((-P.data[bridge], (P.row[bridge], P.col[bridge])), shape=(n, n)).tocsr()
+    B = B + B.T
+    L = sp.csr_matrix(Lm) + sp.diags(np.asarray(B.sum(axis=1)).ravel()) - B
+    return sp.csr_matrix(L), np.asarray(Mm.diagonal(), float)
 
 
 def laplace_operator(mesh: Mesh, kind: str = "auto", n_neighbors: int = 30) -> LaplaceOperator:
-    """Robust Laplacian of `mesh` (see module docstring). kind: "auto", "mesh" or "point_cloud"."""
+    """Robust Laplacian of `mesh` (see module docstring). kind: "auto" (mesh for one piece,
+    pieces for several), "mesh", "pieces" or "point_cloud"."""
     import robust_laplacian
 
-    if kind not in ("auto", "mesh", "point_cloud"):
-        raise ValueError(f"kind must be auto, mesh or point_cloud, not {kind!r}")
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {', '.join(KINDS)}, not {kind!r}")
     w = weld_mesh(mesh)
     n_comp = connected_pieces(w.faces, len(w.vertices))
     area = 0.5 * np.linalg.norm(np.cross(w.vertices[w.faces[:, 1]] - w.vertices[w.faces[:, 0]],
@@ -133,18 +173,19 @@ def laplace_operator(mesh: Mesh, kind: str = "auto", n_neighbors: int = 30) -> L
         raise MeshError(f"{mesh.name}: the mesh has zero total area")
     scale = 1.0 / np.sqrt(area)
     verts = (w.vertices - w.vertices.mean(0)) * scale
-    use_cloud = kind == "point_cloud" or (kind == "auto" and n_comp > 1)
-    if use_cloud:
-        L, M = robust_laplacian.point_cloud_laplacian(verts, n_neighbors=n_neighbors)
-        chosen = "point_cloud"
-        n_zero = 1
-        # the point-cloud operator's connectivity is its kNN graph
-        n_zero = int(csgraph.connected_components(L, directed=False)[0])
-    else:
+    chosen = ("pieces" if n_comp > 1 else "mesh") if kind == "auto" else kind
+    if chosen == "mesh":
         L, M = robust_laplacian.mesh_laplacian(verts, w.faces)
-        chosen = "mesh"
+        mass = np.asarray(M.diagonal(), float)
         n_zero = n_comp
-    mass = np.asarray(M.diagonal(), float)
+    else:
+        if chosen == "point_cloud":
+            L, M = robust_laplacian.point_cloud_laplacian(verts, n_neighbors=n_neighbors)
+            mass = np.asarray(M.diagonal(), float)
+        else:
+            L, mass = pieces_laplacian(verts, w.faces, n_neighbors)
+        # the connectivity: the kNN graph (point cloud), the pieces joined by couplings (pieces)
+        n_zero = int(csgraph.connected_components(L, directed=False)[0])
     if not np.isfinite(mass).all() or (mass <= 0).any():
         # a welded vertex with no area would make S singular: give it a tiny share
         bad = ~np.isfinite(mass) | (mass <= 0)

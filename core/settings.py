@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, fields
 from .errors import ShapeCollError
 
 INNER_PRODUCTS = ("conformal", "area", "extrinsic", "auto")
-LAPLACIANS = ("auto", "mesh", "point_cloud")
+LAPLACIANS = ("auto", "mesh", "pieces", "point_cloud")
 REFINES = (None, "rhm")
 MIN_K1 = 3  # the constant function plus at least two
 
@@ -32,7 +32,7 @@ class MethodSettings:
     alpha: weight of the Laplacian-commutativity regularizer in the inter-map (>= 0)
     refine: None or "rhm" (Reversible Harmonic Maps after the deblurred map)
     seed: seeds every random choice (the initial base pair among them), an integer >= 0
-    laplacian: "auto", "mesh" or "point_cloud" (see core.laplacian)
+    laplacian: "auto", "mesh", "pieces" or "point_cloud" (see core.laplacian)
     """
 
     inner_product: str = "auto"

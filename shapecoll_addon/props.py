@@ -56,8 +56,10 @@ class ShapeCollMethod(bpy.types.PropertyGroup):
                                 ("RHM", "RHM", "Reversible Harmonic Maps refinement (slower)")])
     seed: IntProperty(name="Seed", default=_D.seed, min=0)
     laplacian: EnumProperty(name="Laplacian", default=_D.laplacian.upper(),
-                            items=[("AUTO", "Auto", "Mesh Laplacian, point-cloud when in pieces"),
+                            items=[("AUTO", "Auto", "Mesh Laplacian; Pieces when the mesh is in pieces"),
                                    ("MESH", "Mesh", "Intrinsic-Delaunay mesh Laplacian"),
+                                   ("PIECES", "Pieces", "Mesh Laplacian of every piece, "
+                                    "joined by point-cloud couplings between pieces"),
                                    ("POINT_CLOUD", "Point Cloud", "k-nearest-neighbour Laplacian")])
 
     def to_settings(self) -> MethodSettings:

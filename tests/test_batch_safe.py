@@ -77,7 +77,7 @@ def refused(argv, expect, capsys, report=None):
     (["--beta", "2"], "--beta 2: must be in (0, 1]"),
     (["--alpha", "nan"], "--alpha nan: must be a finite number"),
     (["--k1", "0"], "--k1 0: must be an integer >= 3"),
-    (["--laplacian", "bogus"], "--laplacian 'bogus': must be one of auto, mesh, point_cloud"),
+    (["--laplacian", "bogus"], "--laplacian 'bogus': must be one of auto, mesh, pieces, point_cloud"),
     (["--refine", "bogus"], "--refine 'bogus': must be one of none, rhm"),
     (["--inner-product", "bogus"], "--inner-product 'bogus': must be one of conformal, area"),
     (["--uv-new", "Fresh"], "--uv-new Fresh: needs --uv"),

@@ -85,7 +85,7 @@ def _articulated_pair():
 def test_pieces_moving_rigidly_are_told_apart_while_intrinsic_differences_barely_change(laplacian):
     """Two separate pieces, the second turned by 0.9 rad about a joint in the gap. With the
     mesh Laplacian each piece is intrinsically unchanged (operators equal to round-off);
-    the point-cloud Laplacian ("auto" for several pieces) sees a few per cent. The
+    the pieces operator ("auto" for several pieces: its couplings across the gap move) sees a few per cent. The
     extrinsic difference moves by ~20% of its norm."""
     lengths = (2.0, 1.5)
     rest_v, faces = _chain(lengths, (0.0,))
@@ -93,7 +93,7 @@ def test_pieces_moving_rigidly_are_told_apart_while_intrinsic_differences_barely
     col = Collection([Mesh(rest_v, faces, name="rest"), Mesh(posed_v, faces, name="posed")])
     settings = MethodSettings(k1=K1, laplacian=laplacian)
     cache = SpectralCache(laplacian)
-    assert cache.operator(col.shapes[0]).kind == ("mesh" if laplacian == "mesh" else "point_cloud")
+    assert cache.operator(col.shapes[0]).kind == ("mesh" if laplacian == "mesh" else "pieces")
     intr = shape_differences(col, 0, settings, cache)
     E = extrinsic_differences(col, 0, settings, cache)
     rel_conformal = np.linalg.norm(intr.conformal[1] - intr.conformal[0]) / np.linalg.norm(intr.conformal[0])

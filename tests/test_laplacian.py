@@ -62,9 +62,31 @@ def test_two_pieces_zero_eigenvalues_and_pseudo_inverse():
     assert b.n_zero == 2 and np.all(b.eigenvalues[:2] < 1e-8) and b.eigenvalues[2] > 1.0
     inv = inverse_eigenvalues(b)
     assert np.all(inv[:2] == 0) and np.allclose(inv[2:], 1 / b.eigenvalues[2:])
-    # auto: several pieces -> point-cloud Laplacian (its kNN graph keeps far pieces apart here)
+    # auto: several pieces -> the pieces operator (no point-cloud coupling spans 5 radii)
     opa = laplace_operator(two)
-    assert opa.kind == "point_cloud" and opa.n_components == 2
+    assert opa.kind == "pieces" and opa.n_components == 2
+    assert abs(opa.stiffness - opm.stiffness).max() == 0 and np.allclose(opa.mass, opm.mass)
+    # the plain point-cloud Laplacian's kNN graph keeps them apart too
+    opc = laplace_operator(two, kind="point_cloud")
+    assert opc.kind == "point_cloud" and opc.n_components == 2
+
+
+def test_pieces_operator_couples_touching_pieces_only_across_pieces():
+    """Two spheres overlapping by a fifth of a radius: the pieces operator is the mesh
+    Laplacian of each plus point-cloud couplings between them (one component, PSD,
+    constants in the kernel); the couplings it adds all join the two pieces."""
+    v, f = icosphere(3)
+    two = Mesh(np.concatenate([v, v + [1.8, 0, 0]]), np.concatenate([f, f + len(v)]), name="touching")
+    opm, opp = laplace_operator(two, kind="mesh"), laplace_operator(two, kind="pieces")
+    assert opm.n_components == 2 and opp.n_components == 1 and opp.kind == "pieces"
+    extra = (opp.stiffness - opm.stiffness).tocoo()
+    off = (extra.row != extra.col) & (np.abs(extra.data) > 1e-12)
+    assert off.sum() > 0
+    assert np.all((extra.row[off] < len(v)) != (extra.col[off] < len(v)))  # across the pieces
+    assert np.all(extra.data[off] < 0)  # positive couplings
+    assert np.allclose(opp.stiffness @ np.ones(2 * len(v)), 0, atol=1e-9)
+    b = spectral_basis(opp, 6)
+    assert b.eigenvalues[0] < 1e-8 < b.eigenvalues[1]
 
 
 def test_cache_slices_larger_basis():
@@ -88,7 +110,7 @@ def test_mixamo_multi_piece_body_point_cloud_operator():
     op_mesh = laplace_operator(m, kind="mesh")
     assert op_mesh.n_components == 48  # 48 rigid pieces: a mesh Laplacian sees 48 constant modes
     op = laplace_operator(m)
-    assert op.kind == "point_cloud"
+    assert op.kind == "pieces"
     b = spectral_basis(op, 36)
     assert np.isfinite(b.eigenvalues).all() and np.isfinite(b.eigenvectors).all()
     n_zero = int((b.eigenvalues < 1e-6).sum())

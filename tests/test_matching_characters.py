@@ -4,12 +4,14 @@ the real data of ../shared/data (skipped when absent).
 Soldier -> Michelle (tests/character_scenes.soldier_michelle: Michelle's dance-01, 12 frames,
 retargeted onto Soldier by bone name; Soldier 54 pieces, Michelle 16, her hair 56 % of her
 triangles), sampled by the add-on's sampler and matched as the pipeline does
-(core.proxy.match_with_proxies). The conformal differences of these point-cloud Laplacians
-are dominated by one outlying frame (Michelle's frame 6) and align a wrong matching well
-below the Gaussian chance level (auto 6/12 before the marginal gate); against Q with each
-axis shuffled (core.selection.MARGINAL_GATE) they sit at 0.88-1.00 of chance, get no say, and
-the extrinsic operator leads (10/12; extrinsic alone 10/12, frames 2 and 5 swapped:
-extrinsically close poses). Measured 2026-12-18: ~17 s of CPU, 50-90 s wall under load ~10."""
+(core.proxy.match_with_proxies). With the point-cloud Laplacian (auto's choice for
+several pieces until the pieces operator) Michelle's frame 6 (118: her hands touch) was an
+outlier of the conformal differences (norm 615 against frame 10) that aligned a wrong
+matching below the Gaussian chance level (auto 6/12; 10/12 with the marginal gate,
+core.selection.MARGINAL_GATE). auto now builds the pieces operator (core.laplacian: mesh
+Laplacian per piece, point-cloud couplings across pieces only) and matches 12/12 (base
+(6, 6); conformal still gated at 0.89 of its shuffled null, area 0.41 and extrinsic 0.59 of
+the weight). Measured 2026-12-18: 122 s wall under load ~8."""
 import numpy as np
 import pytest
 
@@ -47,10 +49,30 @@ def test_soldier_michelle_frames_match_with_auto(soldier_michelle_frames):
     right = sum(a == b for a, b in r.matches)
     print(f"\nSoldier -> Michelle auto: {right}/12 frames matched to themselves, base {r.base_pair}, "
           f"history {r.base_history}; {r.inner_product_reason}")
-    assert right >= 10, r.matches
-    w = r.inner_product_weights
-    assert r.inner_product == "extrinsic" and w["conformal"] == 0.0, w
-    # conformal's fit is what its outlier gives: gated (score 0.37-0.6 against the Gaussian null)
-    sc = r.selection_scores["conformal"]
-    assert sc.gated and sc.alignment_error >= 0.85 * sc.shuffled_null_error, sc
+    assert right == 12, r.matches
+    assert r.inner_product == "extrinsic", r.inner_product_weights
     assert not r.selection_scores["extrinsic"].gated
+
+
+def test_michelle_self_contact_leaves_the_pieces_operator_sane(soldier_michelle_frames):
+    """At Michelle's frame 118 (shape 6) her hands touch (left index finger on right thumb:
+    points of her body piece 0.001-0.002 apart there, ~0.11 apart at frame 10, unit area). The point-cloud
+    Laplacian couples them, and her conformal shape difference against frame 10 has norm
+    615 (1.8-14 for the other frames); the pieces operator ("auto") takes a piece's couplings
+    from its triangles only: 1.3. Two operators and one eigenbasis per kind (~6 s of CPU)."""
+    from core.collection import Collection
+    from core.laplacian import SpectralCache
+    from core.settings import MethodSettings
+    from core.shape_difference import shape_differences
+
+    _, B = soldier_michelle_frames
+    two = Collection([B.shapes[0], B.shapes[6]], None, name="michelle 10, 118")
+    norm = {}
+    for kind in ("point_cloud", "auto"):
+        cache = SpectralCache(kind)
+        sd = shape_differences(two, 0, MethodSettings(laplacian=kind), cache)
+        norm[kind] = float(np.linalg.norm(sd.conformal[1], 2))
+        assert cache.operator(two.shapes[1]).n_components == 1
+    print(f"\nMichelle |R(10 -> 118)|_2: point cloud {norm['point_cloud']:.1f}, auto (pieces) {norm['auto']:.2f}")
+    assert norm["point_cloud"] > 100, norm
+    assert norm["auto"] < 3, norm
