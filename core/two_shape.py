@@ -106,7 +106,7 @@ def rest_based(match, A: Collection, B: Collection, settings: MethodSettings, ca
 
     m = copy.copy(match)
     keep = [p for p in pairs if p[0] != 0 and p[1] != 0]
-    dist = list(getattr(match, "pair_distances", []) or [])
+    dist = list(match.pair_distances)
     if len(dist) == len(pairs):
         m.pair_distances = [0.0] + [d for p, d in zip(pairs, dist) if p[0] != 0 and p[1] != 0]
     m.matches = [(0, 0)] + keep

@@ -35,6 +35,18 @@ def blob_pair():
     return m, copy, perm, run_two_shapes(m, copy)
 
 
+
+def test_rest_based_reads_the_match_fields_directly():
+    """A match without pair_distances (a MatchResult always has them) is an error, not a
+    re-based match whose distances were silently dropped."""
+    from types import SimpleNamespace
+
+    from core.two_shape import rest_based
+
+    m = SimpleNamespace(matches=[(1, 1), (0, 2)], base_pair=(1, 1))
+    with pytest.raises(AttributeError, match="pair_distances"):
+        rest_based(m, None, None, None, None)
+
 def test_isometric_copy_comes_back_nearly_exact(blob_pair):
     m, copy, perm, res = blob_pair
     pm = res.base_map
