@@ -122,6 +122,19 @@ def cached_motion(col: Collection, shapes, base: int, cache: dict | None) -> np.
     return d
 
 
+def _both_motions(A: Collection, B: Collection, use, base_pair, cache: dict | None) -> tuple:
+    """(cached_motion of A, of B) for the pairs `use`: B's in a second thread while this one
+    does A's (numpy's batched SVD and scipy's sparse products release the GIL, so on two
+    free cores the two take about the time of one; the same numbers either way)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    ia, ib = base_pair
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        fb = pool.submit(cached_motion, B, [b for _, b in use], ib, cache)
+        ma = cached_motion(A, [a for a, _ in use], ia, cache)
+        return ma, fb.result()
+
+
 def correspondence_guides(A: Collection, B: Collection, pairs, base_pair, mass_A: np.ndarray,
                           rig=None, motion: bool = True, weights: dict | None = None,
                           motion_cache: dict | None = None) -> Guides | None:
@@ -136,8 +149,7 @@ def correspondence_guides(A: Collection, B: Collection, pairs, base_pair, mass_A
     blocks_a, blocks_b, names = [], [], []
     if motion and len(pairs) >= MIN_MOTION_PAIRS:
         use = [pairs[i] for i in frames_used(len(pairs))]
-        ma = cached_motion(A, [a for a, _ in use], ia, motion_cache)
-        mb = cached_motion(B, [b for _, b in use], ib, motion_cache)
+        ma, mb = _both_motions(A, B, use, (ia, ib), motion_cache)
         if min(float(np.median(ma)), float(np.median(mb))) >= MIN_MOTION_ANGLE:
             blocks_a.append(ma)
             blocks_b.append(mb)
