@@ -100,6 +100,7 @@ def rebased(A: Collection, B: Collection, match, pair, settings, cache, progress
 
     m = copy.copy(match)
     m.base_pair = tuple(int(x) for x in pair)
+    cache.bases([A.shapes[m.base_pair[0]], B.shapes[m.base_pair[1]]], int(settings.k1))  # both at once
     m.differences_a = shape_differences(A, m.base_pair[0], settings, cache, progress)
     m.differences_b = shape_differences(B, m.base_pair[1], settings, cache, progress)
     return m

@@ -211,6 +211,9 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     probing, probes = False, 0
     for it in range(MAX_BASE_ITERATIONS + MAX_PROBES):
         history.append(base)
+        t0 = time.perf_counter()
+        cache.bases([A.shapes[base[0]], B.shapes[base[1]]], int(settings.k1))  # both base shapes at once
+        timings["shape_differences"] += time.perf_counter() - t0
         da, db = diffs(0, base[0]), diffs(1, base[1])
         small, large = (db, da) if swap else (da, db)
         bases = (base[1], base[0]) if swap else base  # (smaller's base, larger's base)

@@ -99,6 +99,20 @@ def test_cache_slices_larger_basis():
     assert np.allclose(b10.eigenvalues, b20.eigenvalues[:10])
 
 
+def test_cache_builds_two_bases_side_by_side_as_one_by_one():
+    """SpectralCache.bases (threads) stores the very arrays basis() builds one at a time."""
+    v, f = icosphere(3)
+    meshes = [Mesh(v * [1.0, 1.3, 0.8], f, name="a"), Mesh(v * [0.9, 1.0, 1.4], f, name="b")]
+    side = SpectralCache()
+    side.bases(meshes + [meshes[0]], 20)
+    assert side.stats["eigenbasis_n"] == 2
+    one = SpectralCache()
+    for m in meshes:
+        a, b = side.basis(m, 20), one.basis(m, 20)
+        assert np.array_equal(a.eigenvalues, b.eigenvalues) and np.array_equal(a.eigenvectors, b.eigenvectors)
+    assert side.stats["eigenbasis_n"] == 2  # nothing built again
+
+
 def test_mixamo_multi_piece_body_point_cloud_operator():
     path = require_data("mixamo_xbot_ybot", "Xbot.glb")
     from glb import read_glb_mesh
