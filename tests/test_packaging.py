@@ -90,11 +90,15 @@ for root, _dirs, files in os.walk(site):
             except OSError as exc:
                 out["unloadable"].append(f"{os.path.relpath(os.path.join(root, f), site)}: {exc}")
 if have_pipeline and pkg is not None:
-    # the repo's embedded body pair (demo/characters.py needs only bpy/numpy/mathutils)
-    spec = importlib.util.spec_from_file_location("demo_characters", os.path.join(repo, "demo", "characters.py"))
-    chars = importlib.util.module_from_spec(spec)
-    sys.modules["demo_characters"] = chars  # dataclasses look their module up
-    spec.loader.exec_module(chars)
+    # the repo's embedded body pair (the demo package needs only bpy/numpy/mathutils/scipy):
+    # loaded by its path alone, so that the checkout stays off sys.path
+    demo_dir = os.path.join(repo, "demo")
+    spec = importlib.util.spec_from_file_location("demo", os.path.join(demo_dir, "__init__.py"),
+                                                  submodule_search_locations=[demo_dir])
+    demo_pkg = importlib.util.module_from_spec(spec)
+    sys.modules["demo"] = demo_pkg  # its modules import each other relatively
+    spec.loader.exec_module(demo_pkg)
+    chars = importlib.import_module("demo.characters")
     bpy.ops.wm.read_homefile(use_empty=True)
     pair = chars.build_body_pair(texture_size=256)
     batch = importlib.import_module("bl_ext.user_default.shapecoll.batch")
