@@ -8,7 +8,6 @@ import argparse
 from dataclasses import dataclass, field
 
 BLEND = "blend"
-SETTINGS = ("inner_product", "beta", "k1", "k2", "alpha", "refine", "seed", "laplacian")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,7 +70,7 @@ class Plan:
 
 def _settings(mods, args):
     s = mods.settings.MethodSettings()
-    for name in SETTINGS:
+    for name in s.field_names():
         v = getattr(args, name)
         if v is None:
             continue

@@ -13,14 +13,12 @@ import bpy
 
 from . import labels, store
 from .core.errors import Cancelled, ShapeCollError
+from .props import method_labels
 from .run_compute import PipelineJob, compute, forget_spectral_caches, spectral_cache  # noqa: F401
 from .run_mode import STATIC_METHODS, static_method_of, two_shape_reason  # noqa: F401
 from .run_report import agreement_text, pointmap_of, report_of, summary  # noqa: F401
 from .run_steps import run_sync, sample_pair, sample_rig_pair, write_result  # noqa: F401
 from .transaction import SceneTransaction
-
-PANEL_NAMES = {"inner_product": "Inner Product", "beta": "Beta", "k1": "k1", "k2": "k2", "alpha": "Alpha",
-               "refine": "Refine", "seed": "Seed", "laplacian": "Laplacian"}  # settings as the panel labels them
 
 _ACTIVE: dict = {"job": None}
 
@@ -47,7 +45,7 @@ class SHAPECOLL_OT_run(bpy.types.Operator):
         props = context.scene.shapecoll
         check_sides(props.source.object, props.target.object, context.scene)
         static = props.static or props.source.mode == "STATIC" or props.target.mode == "STATIC"
-        settings = props.settings.to_settings().validate(PANEL_NAMES)
+        settings = props.settings.to_settings().validate(method_labels(props.settings))
         method = None
         if static:
             try:

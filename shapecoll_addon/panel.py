@@ -4,6 +4,7 @@ from __future__ import annotations
 import bpy
 
 from . import store
+from .core.settings import MethodSettings
 
 
 class SHAPECOLL_OT_jump(bpy.types.Operator):
@@ -139,7 +140,7 @@ class SHAPECOLL_PT_settings(_SidebarPanel, bpy.types.Panel):
     def draw(self, context):
         s = context.scene.shapecoll.settings
         layout = self.layout
-        for name in ("inner_product", "beta", "k1", "k2", "alpha", "refine", "seed", "laplacian"):
+        for name in MethodSettings.field_names():
             layout.prop(s, name)
 
 

@@ -39,6 +39,8 @@ class ShapeCollSide(bpy.types.PropertyGroup):
 
 
 class ShapeCollMethod(bpy.types.PropertyGroup):
+    # one property per field of MethodSettings, of the same name (the panel draws
+    # MethodSettings.field_names() in that order; method_labels gives their labels)
     inner_product: EnumProperty(
         name="Inner Product", default=_D.inner_product.upper(),
         items=[("AUTO", "Auto", "Choose per collection pair"), ("CONFORMAL", "Conformal", "Angle changes (poses)"),
@@ -119,6 +121,11 @@ def register_extra():
 def unregister_extra():
     if hasattr(bpy.types.Scene, "shapecoll"):
         del bpy.types.Scene.shapecoll
+
+
+def method_labels(method: ShapeCollMethod) -> dict:
+    """{setting: its label in the panel} (how a SettingsError names a setting set in the panel)."""
+    return {name: method.bl_rna.properties[name].name for name in MethodSettings.field_names()}
 
 
 def side_request(side) -> dict:

@@ -111,3 +111,23 @@ class _Layout:
 
     def __getattr__(self, name):
         return lambda *a, **kw: _Layout(self.drawn)
+
+
+def test_the_method_settings_are_one_list():
+    """The Method Settings panel draws every field of core.settings.MethodSettings in its order,
+    the property group holds exactly those, and a bad value is named by its panel label."""
+    from shapecoll_addon import panel, props
+    from shapecoll_addon.core.settings import MethodSettings, SettingsError
+
+    fresh_scene()
+    s = bpy.context.scene.shapecoll.settings
+    drawn = []
+    panel.SHAPECOLL_PT_settings.draw(type("P", (), {"layout": _Layout(drawn)})(), bpy.context)
+    assert drawn == list(MethodSettings.field_names())
+    assert {p.identifier for p in s.bl_rna.properties} - {"rna_type", "name"} == set(drawn)
+    labels = props.method_labels(s)
+    assert labels == {"inner_product": "Inner Product", "beta": "Beta", "k1": "k1", "k2": "k2", "alpha": "Alpha",
+                      "refine": "Refine", "seed": "Seed", "laplacian": "Laplacian"}
+    with pytest.raises(SettingsError, match=r"^k1 2: must be an integer >= 3$"):
+        MethodSettings(k1=2).validate(labels)
+    assert s.to_settings().validate(labels) == MethodSettings()
