@@ -111,6 +111,7 @@ def _modules(pkg) -> SimpleNamespace:
         return importlib.import_module(f"{pkg.__name__}.{name}")
 
     return SimpleNamespace(ops_run=mod("ops_run"), ops_sample=mod("ops_sample"), sampling=mod("sampling"), uv=mod("uv"),
+                           run_report=mod("run_report"),
                            transaction=mod("transaction"), errors=mod("core.errors"),
                            outputs=mod("core.outputs"), settings=mod("core.settings"),
                            rig_pose_generator=mod("core.rig_pose_generator"))
@@ -162,9 +163,10 @@ def write_into_scene(plan: Plan, c: Computed, mods, context) -> None:
         ops_run.write_result(context, plan.source, plan.target, c.sample_a, c.sample_b, report, c.pointmap)
         if plan.uv:
             t0 = time.perf_counter()
-            report["uv"] = _jsonable(mods.uv.transfer_uvs(context, plan.source, plan.target, plan.uv, c.pointmap,
-                                                          new_name=plan.uv_new, source_sample=c.sample_a,
-                                                          target_sample=c.sample_b, smooth_map=plan.uv_smooth))
+            uv_report = mods.uv.transfer_uvs(context, plan.source, plan.target, plan.uv, c.pointmap,
+                                             new_name=plan.uv_new, source_sample=c.sample_a,
+                                             target_sample=c.sample_b, smooth_map=plan.uv_smooth)
+            report["uv"] = mods.run_report.jsonable(uv_report)
             report["time_s"]["uv_transfer"] = round(time.perf_counter() - t0, 3)
             report["written"]["uv_map"] = [f'bpy.data.meshes["{o.data.name}"].uv_layers["{plan.uv_new}"]'
                                            for o in mods.sampling.character_meshes(plan.target, context.scene)]
@@ -177,7 +179,7 @@ def write_into_scene(plan: Plan, c: Computed, mods, context) -> None:
 def save_and_report(plan: Plan, report: dict, mods) -> None:
     """The JSON report (atomic write)."""
     if plan.report:
-        mods.outputs.write_json(plan.report, _jsonable(report))
+        mods.outputs.write_json(plan.report, mods.run_report.jsonable(report))
 
 
 def run(argv=None, state: dict | None = None) -> dict:
@@ -206,24 +208,6 @@ def run(argv=None, state: dict | None = None) -> dict:
     return c.report
 
 
-def _jsonable(x):
-    import numpy as np
-
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist() if x.size <= 64 else f"array{x.shape}"
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None  # strict JSON has no NaN
-    if isinstance(x, (str, int, float, bool)) or x is None:
-        return x
-    return str(x)
-
-
 def error_line(exc: BaseException) -> str:
     """One line for the user: a ShapeColl error's message, or the exception's type and text."""
     from_core = any(c.__name__ == "ShapeCollError" for c in type(exc).__mro__)
@@ -247,7 +231,8 @@ def _failure_report(state: dict, line: str) -> None:
         doc["notes"] = list(plan.notes)
     doc.update(error=line, stage=state.get("stage"), status=2)
     try:
-        _modules(_package()).outputs.write_json(path, _jsonable(doc))
+        mods = _modules(_package())
+        mods.outputs.write_json(path, mods.run_report.jsonable(doc))
     except Exception:
         pass
 

@@ -28,7 +28,7 @@ from .core.errors import Cancelled, ShapeCollError
 from .core.laplacian import SpectralCache
 from .core.settings import MethodSettings
 from .run_mode import two_shape_reason
-from .run_report import _jsonish, pointmap_of, report_of
+from .run_report import jsonable, pointmap_of, report_of
 
 _CACHES: dict = {}
 
@@ -113,7 +113,7 @@ def compute(sample_a, sample_b, settings: MethodSettings, static: bool = False, 
                       rig_pose_pairing=rp.pairing,
                       rig_pose_matching_alignment_error=float(rp.match.alignment_error),
                       rig_pose_matches=[[sample_a.labels[a], sample_b.labels[b]] for a, b in rp.match.matches],
-                      pose_spread=_jsonish(rp.spread))
+                      pose_spread=jsonable(rp.spread, strict=False))
     elif why is not None:
         report["static_method"] = "modal"
     pointmap = pointmap_of(res.base_map)

@@ -5,6 +5,7 @@ summaries the operators and the panel show.
 pointmap_of(pm) -> {"triangles", "barycentric", "source_shape", "target_shape"}
 report_of(res, sample_a, sample_b, settings, notes) -> dict
 agreement_text(report) -> str, summary(report) -> str
+jsonable(x, strict=True) -> plain JSON values (batch.py --report; strict=False: NaN kept)
 """
 from __future__ import annotations
 
@@ -55,7 +56,7 @@ def report_of(res: pipeline.PipelineResult, sample_a, sample_b, settings: Method
             "core": {"inner_product": m.inner_product, "inner_product_reason": m.inner_product_reason,
                      "dimension": int(m.dimension), "optimality_gap": _finite(m.optimality_gap),
                      "match_notes": list(m.notes),
-                     "distortion": _jsonish(corr.distortion)},
+                     "distortion": jsonable(corr.distortion, strict=False)},
             "source": sample_a.character, "target": sample_b.character,
             "source_mode": sample_a.mode, "target_mode": sample_b.mode,
             "n_source_shapes": sample_a.n_shapes, "n_target_shapes": sample_b.n_shapes,
@@ -69,17 +70,31 @@ def _finite(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _jsonish(x):
-    """Numbers, strings, and dicts/lists of them as plain JSON values (numpy scalars made floats)."""
+def jsonable(x, strict: bool = True):
+    """x as plain JSON values: dicts (keys made str) and lists/tuples, recursively; numpy
+    scalars as Python numbers; numpy arrays as lists (up to 64 values, larger ones as the
+    text "array(shape)"); anything else that is not a str/int/float/bool/None as str(x).
+
+    strict: a NaN or infinite float becomes None (JSON null): what batch.py writes to --report
+    (the whole report, at the end). strict=False keeps it a float, as the report_of parts
+    (core.distortion, pose_spread) are kept in the report that store.save_result dumps into the
+    .blend (json.dumps writes NaN; alignment_error can be NaN there too), so the stored report
+    stays what it was when these parts had their own converter."""
+    import numpy as np
+
     if isinstance(x, dict):
-        return {str(k): _jsonish(v) for k, v in x.items()}
+        return {str(k): jsonable(v, strict) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonish(v) for v in x]
-    if isinstance(x, (str, bool)) or x is None:
+        return [jsonable(v, strict) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist() if x.size <= 64 else f"array{x.shape}"
+    if isinstance(x, np.generic):
+        x = x.item()
+    if strict and isinstance(x, float) and not math.isfinite(x):
+        return None  # strict JSON has no NaN
+    if isinstance(x, (str, int, float, bool)) or x is None:
         return x
-    if isinstance(x, int) or type(x).__name__.startswith(("int", "uint")):
-        return int(x)
-    return float(x)
+    return str(x)
 
 def agreement_text(report: dict) -> str:
     """", bone agreement 0.695 (rest-pose nearest 0.659)" or "" when the bones do not correspond."""
