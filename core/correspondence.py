@@ -10,7 +10,9 @@ correspond(A, B, match) turns a MatchResult into
    "nearest" (spectral nearest neighbours of Phi_B among the rows of Phi_A C^T,
    core.intermap.pointwise_map) or "deblurred" (Ezuz & Ben-Chen 2017 deblurring, after
    DENOISE_ROUNDS denoising rounds of core.pointmap, default none),
-   optionally refined by Reversible Harmonic Maps (settings.refine == "rhm", core.rhm);
+   optionally refined by Reversible Harmonic Maps (settings.refine == "rhm", core.rhm); with
+   guides="auto" but no guide (small motion: faces), the deblurring reads the matched poses'
+   displacements beside the spectral embedding (core.pose_displacement);
 3. maps between any shape j of B and any shape i of A by composition with the
    intra-maps (map_between).
 When guides are available (core.guides: the motion descriptor over the matched pairs, and
@@ -386,9 +388,15 @@ def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | 
         phiA, phiB, massB = info["phiA"], info["phiB"], info["massB"]
         t0 = time.perf_counter()
         report(progress, "point-to-point map", 0.0)
+        pm = None
         if method == "nearest":
             pm = nearest_pointmap(mA, phiA, phiB, C, ia, ib)
-        else:
+        elif denoise_rounds == 0 and guides == "auto":  # no guides (small motion): core.pose_displacement
+            from .pose_displacement import displaced_map
+
+            pm = displaced_map(A, B, match.matches, (ia, ib), C, phiA, phiB, vertex_mass(match.differences_a.basis),
+                               massB, sample_rows(len(phiB), settings.seed))
+        if pm is None:
             da, db = match.differences_a, match.differences_b
             k1 = C.shape[0]
             pm, C = denoised_map(mA, phiA, phiB, massB, C, da.basis.eigenvalues[:k1], db.basis.eigenvalues[:k1],

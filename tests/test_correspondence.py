@@ -253,7 +253,9 @@ def test_cat_lion_deblurred_beats_nearest_and_regularizer_helps():
 def test_ict_faces_map_is_accurate():
     """Real data: two ICT identities x 10 expressions (B shuffled), oracle matches. The
     deblurred map's mean Euclidean error (a lower bound of the geodesic one, which the
-    benchmark reports) is under 0.02 of sqrt(area)."""
+    benchmark reports; score_p2p.py's number) meets issue 12's 0.0095 of sqrt(area):
+    measured 0.0072 with the matched poses' displacements (core.pose_displacement), 0.0110
+    without."""
     import ict
     from core.metrics import euclidean_error
 
@@ -264,6 +266,6 @@ def test_ict_faces_map_is_accurate():
     res = correspond(A, B, match, settings, cache=cache)
     pm = res.base_map
     e = euclidean_error(A.shapes[3], pm.triangles, pm.barycentric, perm)
-    assert e.mean() < 0.02, e.mean()
+    assert e.mean() <= 0.0095, e.mean()
     f = np.sin(0.3 * A.shapes[3].vertices[:, 0]) + 0.01 * A.shapes[3].vertices[:, 1] ** 2
     assert np.corrcoef(pm.pull_back(A.shapes[3], f), f[perm])[0, 1] > 0.99

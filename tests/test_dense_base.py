@@ -2,8 +2,8 @@
 
 The synthetic tests always run; lion -> cat (issue 12's "no regression on clean meshes":
 score_p2p <= 0.0213) needs ../shared/data and skips with a message when it is absent; the
-ICT faces (<= 0.0095, reached only with every matched pair tried) run with
-SHAPECOLL_SLOW_TESTS=1 (their matching alone takes minutes, and 20 dense maps).
+ICT faces (<= 0.0095; tests/test_pose_displacement.py asserts it without the matching) run
+with SHAPECOLL_SLOW_TESTS=1 (their matching alone takes minutes).
 """
 from __future__ import annotations
 
@@ -95,10 +95,10 @@ def test_lion_to_cat_on_its_own_base_pair_meets_the_clean_mesh_goal():
 
 
 @SLOW
-def test_ict_faces_with_every_matched_pair_tried_meet_the_clean_mesh_goal(monkeypatch):
-    """With the default three candidates the ICT faces stay at the matching's level (0.0100
-    on (13, 13)); with all 20 matched pairs tried the residual keeps (10, 10), measured
-    0.0091 (the best of the 20; the pair the matching is least sure of)."""
+def test_ict_faces_on_their_own_base_pair_meet_the_clean_mesh_goal():
+    """The pipeline's dense map on the ICT faces (the matching, then MAX_CANDIDATES maps,
+    the matched poses' displacements joining the deblurring, core.pose_displacement):
+    measured 0.0057 on (19, 19) (0.0096 there before the displacements; pyFM 0.0056)."""
     import ict
     from core.metrics import euclidean_error
 
@@ -106,10 +106,9 @@ def test_ict_faces_with_every_matched_pair_tried_meet_the_clean_mesh_goal(monkey
     A, B, perm = ict.ict_face_collections(n_expressions=20, seed=0)
     settings, cache = MethodSettings(), SpectralCache()
     match = match_with_proxies(A, B, settings, cache=cache)
-    monkeypatch.setattr(dense_base, "MAX_CANDIDATES", len(match.matches))
     res = correspond(A, B, match, settings, cache=cache, base="auto")
-    assert res.dense_base_searched and len(res.dense_base_scores) == len(match.matches)
+    assert res.dense_base_searched and len(res.dense_base_scores) == min(dense_base.MAX_CANDIDATES, len(match.matches))
     pm = res.base_map
     e = float(euclidean_error(A.shapes[res.base_pair[0]], pm.triangles, pm.barycentric, perm).mean())
     print(f"ICT: dense base {res.dense_base_pair}, scores {res.dense_base_scores}, score_p2p (Euclidean) {e:.4f}")
-    assert e <= 0.0095, (e, res.dense_base_scores)
+    assert e <= 0.0065, (e, res.dense_base_scores)
