@@ -12,7 +12,8 @@ reading of the saved .blend; thresholds sit a little below the numbers measured 
 bench_characters.py also prints --no-rig): X Bot -> Y Bot 0.994 (rest-pose baseline 0.645;
 0.522 before the rig and motion guides), 12/12, 164 s; Soldier -> Michelle 0.943 (baseline
 0.235: Soldier's rest stands turned 137 degrees from Michelle's; 0.113 before), 10/12, 84 s
-(batch runs on the shared 2-core machine under load 12). Prints the times."""
+(batch runs on the shared 2-core machine under load 12); 12/12 and 0.962 since the pieces
+operator of core/laplacian.py (2026-12-18). Prints the times."""
 import json
 import os
 import subprocess
@@ -79,6 +80,6 @@ def test_soldier_to_michelle_on_one_retargeted_clip(tmp_path):
     require_data("threejs_characters")
     _, r = _batch(cs.soldier_michelle, tmp_path)
     right = sum(a == b for a, b in r["matches"])
-    assert r["bone_map_size"] == 49 and right >= 10, r["matches"]
+    assert r["bone_map_size"] == 49 and right == 12, r["matches"]
     assert r["used_rig"] is True
     assert r["bone_agreement"] > 0.92 and r["bone_agreement_baseline"] > 0.21
