@@ -17,7 +17,7 @@ projected onto A's surface in the stacked space extended by the rig's weights (w
 RIG_PULL times the stacked positions' RMS, so the point stays on its bone's region), and the
 whole repeated WARP_ROUNDS times (the fit of the next round sees images spread over the
 source's region and squeezes the region into it evenly). Used when the rig guides the map
-(core.correspondence.guided_base_map). Measured in session 4 (a scratch harness running core.pipeline on the character pairs; bone
+(core.guided_base.guided_base_map). Measured in session 4 (a scratch harness running core.pipeline on the character pairs; bone
 agreement, collapsed / flipped share of B's triangles (core.metrics.fold_shares), UV
 stretch L2 / median (core.metrics.uv_stretch; the source's own UVs in brackets)), before ->
 after: embedded bodies 0.925, 4.3 % / 7.1 %, 10.7 / 1.47 -> 0.944, 0.3 % / 2.3 %, 4.3 / 1.17

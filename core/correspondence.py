@@ -17,13 +17,14 @@ correspond(A, B, match) turns a MatchResult into
    intra-maps (map_between).
 When guides are available (core.guides: the motion descriptor over the matched pairs, and
 the skin weights of corresponding bones when `rig` is given), steps 1-2 are the guided map
-of core.guided_map instead: C from the guides' coefficients with the Laplacian term, ZoomOut
-read in the joint space of the spectral embedding and the guides, B's matched poses moved
-onto A's through ZoomOut's map (core.pose_alignment) so that both characters' stacked poses
-join that space, the pointwise map read there, one smoothing step over B in A's stacked
-poses, with the rig each bone's region carried by an affine map (core.bone_warp), and
-pieces of B mapped in mirror image mapped again; matched pairs the map does not confirm
-stop guiding it and it is built again (CHECK_ROUNDS; guides="off" keeps the analogy map).
+of core.guided_map (run by core.guided_base) instead: C from the guides' coefficients with
+the Laplacian term, ZoomOut read in the joint space of the spectral embedding and the
+guides, B's matched poses moved onto A's through ZoomOut's map (core.pose_alignment) so that
+both characters' stacked poses join that space, the pointwise map read there, one smoothing
+step over B in A's stacked poses, with the rig each bone's region carried by an affine map
+(core.bone_warp), and pieces of B mapped in mirror image mapped again; matched pairs the map
+does not confirm stop guiding it and it is built again (CHECK_ROUNDS; guides="off" keeps the
+analogy map).
 With base="auto" (the pipeline's) the map is built on several matched pairs and the one
 under which the matched poses fit best is kept (core.dense_base).
 Convention: C maps functions on A's base to functions on B's base; maps go from B's
@@ -32,17 +33,17 @@ vertices to points on A (triangle of A's original faces + barycentric coordinate
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import intermap
 from .collection import Collection
+from .correspondence_result import CorrespondenceResult
 from .errors import ShapeCollError
 from .laplacian import SpectralCache
 from .mesh import Mesh
 from .pointmap import (PointMap, denoised_map, nearest_corner, nearest_pointmap,
-                       precise_map, used_vertices, vertex_mass, vertices_as_points)
+                       precise_map, used_vertices, vertex_mass)
 from .progress import report
 from .settings import MethodSettings
 
@@ -58,65 +59,6 @@ SAMPLES = 6000  # target vertices used by ICP and the denoising rounds (3000 los
 # 0.790 (one round, dropping only), 0.826 (these two rounds).
 CHECK_ROUNDS = (False, True)
 ZOOMOUT_SAMPLES = 10000  # target vertices ZoomOut fits C on (ICT, 9409: all; 6000 of them lost 0.0001-0.0013)
-
-
-@dataclass
-class CorrespondenceResult:
-    """C (k1, k1): functions on A's base shape -> functions on B's base shape (the one the
-    final map was read from); maps: PointMaps (the base pair first; with pairs="all" one per
-    matched pair, in match order); distortion: conformal/area distortion summary of the base
-    map (core.metrics.map_distortion); timings_s: seconds per stage: intermap (= guides +
-    intermap_solve + icp + zoomout), pointmap, distortion, rhm and compose when run, total
-    (the whole call); shape_differences (with its parts laplacians, eigenbases) when the base
-    pair had to be re-based on a matched pair.
-    base_pair (a, b); method; solve_size: basis size the analogy system was solved at;
-    constant_fidelity {size: cos^2}; icp_iterations, icp_change; refine (None or "rhm");
-    used_rig: whether skin weights guided the map; guides: the guide blocks used ("motion",
-    "rig"; empty: the analogy map); guide_weights: {block: its weight in the joint space};
-    guide_pairs: the matched pairs that guided it (those the map confirms:
-    core.pose_alignment.consistent_pairs); dense_base_pair: the pair the map was built on
-    (= base_pair), dense_base_scores {(a, b): pose-fit residual} of the candidate base pairs
-    compared and dense_base_searched (whether others than the matching's were tried), with
-    base="auto" (core.dense_base; timings_s then also has "dense_base")."""
-
-    C: np.ndarray
-    maps: list[PointMap]
-    distortion: dict
-    timings_s: dict
-    base_pair: tuple[int, int] = (0, 0)
-    method: str = "deblurred"
-    solve_size: int = 0
-    constant_fidelity: dict = field(default_factory=dict)
-    icp_iterations: int = 0
-    icp_change: float = 0.0
-    refine: str | None = None
-    regularizer: bool = True
-    used_rig: bool = False
-    guides: list = field(default_factory=list)
-    guide_weights: dict = field(default_factory=dict)
-    guide_pairs: list = field(default_factory=list)
-    dense_base_pair: tuple = (0, 0)
-    dense_base_scores: dict = field(default_factory=dict)
-    dense_base_searched: bool = False
-
-    @property
-    def base_map(self) -> PointMap:
-        return self.maps[0]
-
-    def to_json(self) -> dict:
-        return {
-            "base_pair": [int(x) for x in self.base_pair], "method": self.method, "refine": self.refine,
-            "regularizer": self.regularizer, "solve_size": int(self.solve_size), "k1": int(self.C.shape[0]),
-            "constant_fidelity": {str(k): float(v) for k, v in self.constant_fidelity.items()},
-            "icp_iterations": int(self.icp_iterations), "icp_change": float(self.icp_change),
-            "distortion": self.distortion, "timings_s": {k: float(v) for k, v in self.timings_s.items()},
-            "maps": [[int(m.source_index), int(m.target_index)] for m in self.maps],
-            "used_rig": bool(self.used_rig), "guides": list(self.guides), "guide_weights": {k: float(v) for k, v in self.guide_weights.items()},
-            "guide_pairs": [[int(a), int(b)] for a, b in self.guide_pairs],
-            "dense_base_pair": [int(x) for x in self.dense_base_pair],
-            "dense_base_searched": bool(self.dense_base_searched),
-            "dense_base_scores": [[int(a), int(b), float(v)] for (a, b), v in self.dense_base_scores.items()],
-        }
 
 
 def check_match(A: Collection, B: Collection, match) -> None:
@@ -217,69 +159,6 @@ def base_intermap(match, settings: MethodSettings, mesh_A: Mesh, regularizer: bo
                "energy": e, "timings_s": t, "phiA": phiA, "phiB": phiB, "massB": massB}
 
 
-def guided_base_map(A: Collection, B: Collection, match, settings: MethodSettings, guides, method: str,
-                    progress=None, pairs=None) -> tuple[np.ndarray, PointMap, dict]:
-    """(C (k1, k1), base PointMap, timings) of the guided map (core.guided_map) between the
-    base shapes of `match` with `guides` (core.guides.Guides, weighted), B's poses of the
-    matched `pairs` (None: all of match.matches) aligned to A's through ZoomOut's last map
-    (core.pose_alignment), the map made smooth inside each bone's region when the rig guides
-    it (core.bone_warp), mirrored pieces re-mapped."""
-    from . import bone_warp
-    from . import guided_map as gm
-    from . import pose_alignment as pa
-    from .motion import frames_used
-
-    da, db = match.differences_a, match.differences_b
-    ia, ib = (int(x) for x in match.base_pair)
-    mA, mB = A.shapes[ia], B.shapes[ib]
-    k1 = int(min(settings.k1, da.basis.k, db.basis.k))
-    k0 = min(gm.K_INIT, k1)
-    phiA, phiB = da.basis.on_vertices()[:, :k1], db.basis.on_vertices()[:, :k1]
-    massA, massB = vertex_mass(da.basis), vertex_mass(db.basis)
-    t = {"icp": 0.0}
-    t0 = time.perf_counter()
-    report(progress, "inter-map", 0.0)
-    C = gm.guided_functional_map(phiA, phiB, massA, massB, da.basis.eigenvalues, db.basis.eigenvalues,
-                                 guides.a, guides.b, k0)
-    t["intermap_solve"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    cand = used_vertices(mA)
-    if len(cand) > gm.COARSE:
-        cand = np.sort(np.random.default_rng(settings.seed).choice(cand, gm.COARSE, replace=False))
-    sub = sample_rows(len(phiB), settings.seed)
-    C, T = gm.guided_zoomout(C, phiA, phiB, massB, guides.a, guides.b, 1.0, k1, cand, sub)
-    t["zoomout"] = time.perf_counter() - t0
-    report(progress, "inter-map", 1.0)
-    t0 = time.perf_counter()
-    report(progress, "point-to-point map", 0.0)
-    pairs = list(match.matches) if pairs is None else list(pairs)
-    use = [pairs[i] for i in frames_used(len(pairs))]
-    stack_A = pa.stacked_positions(A, [a for a, _ in use], ia)
-    stack_B = pa.aligned_stack(A, B, use, (ia, ib), sub, vertices_as_points(T, mA.faces, mA.n_vertices),
-                               massB[sub])
-    eA, eB = gm.joint_embeddings(C, phiA, phiB, guides.a, guides.b, 1.0)
-    if gm.uses_positions(da.basis.operator.welded, db.basis.operator.welded, "rig" in guides.names):
-        w = gm.POSITION_WEIGHT * np.sqrt(gm.K_INIT)
-        eA, eB = np.concatenate([eA, w * stack_A], axis=1), np.concatenate([eB, w * stack_B], axis=1)
-    if method == "nearest":
-        g = gm.SurfaceGraph(mA)
-        v = g.rep[gm.nearest_start(g, eA[g.rep], eB, settings.seed)]
-        tri, bc = vertices_as_points(v, mA.faces, mA.n_vertices)
-    else:
-        rig = dict((name, (lo, hi)) for name, lo, hi in guides.blocks).get("rig")
-        first = phiA.shape[1]  # the guides' first column
-        guard = None if rig is None else slice(first + rig[0], first + rig[1])
-        tri, bc = gm.guided_pointmap(mA, mB, eA, eB, stack_A, seed=settings.seed, guard=guard)
-        if guard is not None and bone_warp.WARP_ROUNDS > 0:
-            tri, bc = bone_warp.bone_warped_map(A, B, use, (ia, ib), tri, bc, stack_A, massB, eA[:, guard],
-                                                eB[:, guard])
-        stack_B = pa.aligned_stack(A, B, use, (ia, ib), np.arange(mB.n_vertices), (tri, bc), massB)
-        tri, bc, _ = pa.fix_mirrored_pieces(mA, mB, tri, bc, stack_A, stack_B)
-    t["pointmap"] = time.perf_counter() - t0
-    report(progress, "point-to-point map", 1.0)
-    return C, PointMap(tri, bc, nearest_corner(mA, tri, bc), ia, ib), t
-
-
 def correspond(A: Collection, B: Collection, match, settings: MethodSettings | None = None, *,
                cache: SpectralCache | None = None, progress=None, pairs: str = "base",
                method: str = "deblurred", regularizer: bool = True,
@@ -362,6 +241,7 @@ def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | 
                                   motion_cache=motion_cache)
         t_guides = time.perf_counter() - t0
     if g is not None:
+        from .guided_base import guided_base_map
         from .pose_alignment import consistent_pairs
 
         C, pm, timings = guided_base_map(A, B, match, settings, g, method, progress, guide_pairs)
