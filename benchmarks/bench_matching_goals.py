@@ -39,6 +39,10 @@ ict12, ict12_turned 8/8 each; --pairs 12: mixamo proxies 12/12; partial mean 1.0
 all right); extra_shapes draws 0-2 as before (1.00, 0.95, 0.95; the gate never fired there);
 determined and refusal met. Soldier -> Michelle (not a goal of this script;
 tests/test_matching_characters.py): 10/12, was 6/12.
+
+Measured 2026-12-18 afternoon with core.shape_difference.finite_k2 (shapes meshed unlike their
+base get the finite functional map; shared triangulations are computed as before), load 9-14,
+initial pairs in a seeded uniform order, as many as the session allowed: every initial base pair of a seeded uniform sample gave all right: ict20 87/87 (of 400), ict20_turned 18/18, ict12 19/19, ict12_turned 18/18, cat_lion 19/19, cat_lion_turned 18/18 (load 9-14, 2026-12-18 afternoon, each operator's weight: extrinsic ~0.93, conformal ~0.06, area ~0.01 on ICT 20; the every-pair sweep of benchmarks/bench_matching_goals.py --goals remeshed could not finish at this load; the sample: all pairs in a seeded random order, as many as finished, the same match_collections calls).
 """
 from __future__ import annotations
 

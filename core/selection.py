@@ -174,7 +174,9 @@ def snr_weight(score: float) -> float:
     aligns a wrong matching at score 0.066 and only conformal's say (score 0.29) walks the
     base re-selection away from it. Capping area's weight at conformal's (area is trusted no
     more than the other intrinsic operator) fails the same draw. No exponent of this score
-    alone satisfies both, so 2 stays and the remeshed 20-expression set is not solved."""
+    alone satisfies both, so 2 stays. The swap was the k2 -> inf limit's: on shapes meshed
+    unlike their base it measured the remeshing (core.shape_difference.finite_k2 now gives
+    them a finite functional map, and the remeshed 20-expression set is matched right)."""
     s = float(score)
     if not np.isfinite(s) or s >= 1.0:
         return 0.0

@@ -10,6 +10,16 @@ eigenbasis of N at all:
 - conformal: R = D_M^+ (Pi Psi_M)^T W_N (Pi Psi_M)
 Everything lives on welded vertices (core.laplacian); shapes are unit-area normalized.
 
+Shapes meshed unlike their base: the limit is exact only when Pi is a bijection of welded
+vertices (a shared or re-ordered triangulation). Where it is not (each shape remeshed on
+its own, the intra-map a nearest-vertex map), Pi Psi_M is piecewise constant on N and
+W_N / S_N measure its jumps, i.e. the remeshing, not the pose: on the remeshed ICT faces
+with 20 expressions the conformal embedding aligned at chance (score 0.8-0.95) and the
+area one preferred a wrong swap of two nearly still expressions. For such a shape the
+functional map onto N's first k1 eigenfunctions is used whatever settings.k2 is None
+(finite_k2: F smooths the selection; there conformal aligns at score ~0.42 and the
+20-expression set is matched all right). Shared triangulations are computed as before.
+
 Zero eigenvalues: a mesh has one (numerically ~1e-14, clipped to 0) per connected piece.
 D_M^+ is the pseudo-inverse: 1/lambda for the non-zero eigenvalues, 0 for the zero ones
 (the first `basis.n_zero` eigenpairs and any eigenvalue below 1e-9 * lambda_max). So the
@@ -57,11 +67,24 @@ def inverse_eigenvalues(basis: SpectralBasis) -> np.ndarray:
     return inv
 
 
+def finite_k2(selection: np.ndarray, n_base: int, settings: MethodSettings) -> int | None:
+    """The basis size on a non-base shape: settings.k2; when that is None (the k2 -> inf
+    limit), None where the welded selection (nw_i,) is a bijection onto the base's n_base
+    welded vertices, else settings.k1 (module docstring: shapes meshed unlike their base)."""
+    if settings.k2 is not None:
+        return int(settings.k2)
+    sel = np.asarray(selection)
+    if len(sel) == n_base and np.bincount(sel, minlength=n_base).max(initial=0) == 1:
+        return None
+    return int(settings.k1)
+
+
 def shape_differences(col: Collection, base: int, settings: MethodSettings, cache: SpectralCache,
                       progress=None) -> ShapeDifferences:
     """Area and conformal shape differences of every shape of `col` w.r.t. shape `base`.
 
-    settings.k1 functions on the base, settings.k2 on the others (None: k2 -> inf limit).
+    settings.k1 functions on the base, settings.k2 on the others (None: k2 -> inf limit, or
+    k1 on a shape meshed unlike the base: finite_k2).
     progress(stage, fraction) is called per shape and may raise Cancelled.
     """
     stage = f"shape differences ({col.name})"
@@ -80,12 +103,13 @@ def shape_differences(col: Collection, base: int, settings: MethodSettings, cach
         else:
             sel = welded_selection(col, i, base, cache)
             pm = psi[sel]  # Pi Psi_M, (nw_i, k1)
-            if settings.k2 is None:
+            k2 = finite_k2(sel, psi.shape[0], settings)
+            if k2 is None:
                 op = cache.operator(col.shapes[i])
                 V = pm.T @ (op.mass[:, None] * pm)
                 R = dinv[:, None] * (pm.T @ (op.stiffness @ pm))
             else:
-                bn = cache.basis(col.shapes[i], int(settings.k2))
+                bn = cache.basis(col.shapes[i], k2)
                 F = functional_map(basis, bn, sel)  # (k2, k1)
                 V = F.T @ F
                 R = dinv[:, None] * (F.T @ (bn.eigenvalues[:, None] * F))

@@ -88,6 +88,31 @@ def test_intra_maps_give_the_same_differences():
         assert np.linalg.norm(d3.area[i] - d1.area[i]) < 0.1 * np.linalg.norm(d1.area[i])
 
 
+def test_shapes_meshed_unlike_the_base_use_a_finite_k2():
+    """A non-bijective intra-map (a shape remeshed on its own, nearest-vertex map) makes the
+    k2 -> inf limit measure the remeshing, so such a shape gets k2 = k1 (core.shape_difference);
+    bijections (shared or re-ordered triangulations) keep the limit."""
+    from scipy.spatial import cKDTree
+
+    from core.shape_difference import finite_k2
+
+    st = MethodSettings(k1=15)
+    assert finite_k2(np.array([2, 0, 1]), 3, st) is None
+    assert finite_k2(np.array([2, 0, 0]), 3, st) == 15
+    assert finite_k2(np.array([2, 0, 1, 1]), 3, st) == 15
+    assert finite_k2(np.array([2, 0, 0]), 3, MethodSettings(k1=15, k2=30)) == 30
+    v3, f3 = icosphere(3)
+    v2, f2 = icosphere(2)
+    near = cKDTree(v3).query(v2)[1]  # shape 1 (coarser) -> its nearest vertex of shape 0
+    col = Collection([Mesh(v3, f3, name="fine"), Mesh(v2 * [1.6, 1.0, 0.8], f2, name="coarse"),
+                      Mesh(v3 * [0.8, 1.3, 1.0], f3, name="fine2")], [None, near, None], name="mixed")
+    cache = SpectralCache()
+    d = shape_differences(col, 0, st, cache)
+    fin = shape_differences(col, 0, MethodSettings(k1=15, k2=15), cache)
+    assert np.allclose(d.area[1], fin.area[1]) and np.allclose(d.conformal[1], fin.conformal[1])
+    assert not np.allclose(d.area[2], fin.area[2])  # shape 2 shares shape 0's mesh: the limit
+
+
 def test_progress_and_cancel():
     A, _ = ellipsoids(False)
     B, _ = ellipsoids(True)

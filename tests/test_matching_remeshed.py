@@ -42,11 +42,6 @@ def remeshed(tmp_path_factory):
     return get
 
 
-# issue 13's goal not met: on the remeshed 20-expression faces the area operator prefers a wrong
-# swap of mouthRollUpper / mouthFrown_R (core.selection.snr_weight says why no exponent fixes it)
-ICT20_MISS = "remeshed ICT 20: area swaps two nearly still expressions (issue 13, not solved)"
-
-
 def _pairs(n, representative):
     return [(a, b) for a in range(n) for b in range(n)] if SLOW else representative
 
@@ -54,14 +49,13 @@ def _pairs(n, representative):
 @pytest.mark.parametrize("name, pairs", [
     ("cat_lion", [(3, 8)]),
     ("ict12", [(0, 7)]),
-] + ([("cat_lion_turned", None), ("ict12_turned", None)] + [
-    pytest.param(name, None, marks=pytest.mark.xfail(strict=True, reason=ICT20_MISS))
-    for name in ("ict20", "ict20_turned")
-] if SLOW else []))
+] + ([(name, None) for name in ("cat_lion_turned", "ict12_turned", "ict20", "ict20_turned")] if SLOW else []))
 def test_remeshed_collections_from_initial_base_pairs(remeshed, name, pairs):
     """Every pose/expression matched to its own from the given initial base pairs (all of
-    them with SHAPECOLL_SLOW_TESTS=1); the auto rule gives conformal differences, which see
-    the remeshing rather than the pose here, no weight."""
+    them with SHAPECOLL_SLOW_TESTS=1). Conformal aligns well below chance: shapes meshed
+    unlike their base get the finite functional map (core.shape_difference.finite_k2; in
+    the k2 -> inf limit conformal saw the remeshing, score 0.8-0.95, and the 20-expression
+    faces had two expressions swapped)."""
     A, B = remeshed(name)
     cache = SpectralCache()
     failures = []
@@ -71,7 +65,7 @@ def test_remeshed_collections_from_initial_base_pairs(remeshed, name, pairs):
             failures.append((base, r.matches))
         assert r.determined
     assert not failures, failures
-    assert r.inner_product_weights["conformal"] < 0.05, r.inner_product_reason
+    assert r.selection_scores["conformal"].score < 0.6, r.inner_product_reason
     assert set(r.selection_scores) == {"conformal", "area", "extrinsic"}
 
 
