@@ -18,7 +18,8 @@ the dominant bone of the source point they map to), the rest-pose nearest-vertex
 truth; the Mixamo pairs play one clip, so a frame must match itself), the wall time, and
 what a texture suffers: each batch run carries the source's render UV map (--uv), and the
 report's uv quality (core.texture_quality.texture_quality) gives the shares of the
-target's triangles collapsed and flipped, the UV stretch median and L2 relative to the
+target's triangles collapsed and flipped, reading a textureless speck of the atlas (hidden:
+core.texture_map.hidden_triangles), the UV stretch median and L2 relative to the
 texel density of the source island read (the source's own beside it: "src"), and whether
 the smoothed texture map (core.texture_map) was used; --uv-dense-map carries the UVs
 through the dense map as it is instead (the "before"). Per pair also the baseline once both
@@ -225,6 +226,7 @@ def _texture_text(run: dict) -> str:
         return "n/a"
     kind = "dense" if tm is None else ("smoothed" if tm["smoothed"] else "dense (smoothing folded more)")
     return (f"{100 * q['collapsed']:.2f}% {100 * q['flipped']:.2f}% (area {100 * q['flipped_area']:.1f}%) "
+            f"hidden {100 * q.get('hidden', 0.0):.2f}% "
             f"{q['island_stretch_median']:.3f} / "
             f"{q['island_stretch_l2']:.2f} ({q['source_island_stretch_median']:.3f} / {q['source_island_stretch_l2']:.2f}) "
             f"[{kind}, {run['uv_time_s']} s]")
@@ -247,7 +249,7 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     results = []
     print(f"{'pair':<18} {'run':<6} {'agreement':>9} {'baseline':>8} {'matched':>10} {'map':>4} {'time s':>7}  "
-          f"texture: collapsed flipped (flipped area) stretch median / L2 (src) [map, uv s]")
+          f"texture: collapsed flipped (flipped area) hidden stretch median / L2 (src) [map, uv s]")
     for n in names:
         r = bench_pair(n, args.out.resolve(), not args.no_render, args.samples, args.uv_dense_map)
         results.append(r)

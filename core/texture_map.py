@@ -28,6 +28,15 @@ What the texture is carried through instead, on the welded target:
 5. the smoothed points projected onto the owned pieces (core.surface_points.project_facing:
    the nearest triangle facing the same way as the target's normal there).
 
+With the source's UVs given, source triangles that carry no texture are left out: a UV island
+whose texel density (UV area / surface area) is below HIDDEN of its source piece's (a cap
+closing a piece where it meets another, drawn by the artist as a speck of the atlas:
+Soldier's head piece is closed at the neck by a cap of 13 % of its area on 0.3 % of its UV
+area, density 1/50 of the rest, and the dense map lays 77 % of Michelle's head vertices
+there). Target vertices whose dense image lies on such a triangle are strays (their residual
+is filled in from their neighbours), no point is projected onto one, and a target triangle
+with a corner on one counts as folded (its texture collapses to a speck) in the test below.
+
 The result is used only when its image has fewer folded (collapsed or flipped) target
 triangles than the dense map's (core.metrics.fold_shares' test); an exact map keeps itself.
 The dense map itself (p2p npz, bone agreement) is not changed.
@@ -48,6 +57,7 @@ from .surface_points import project_facing
 SMOOTHING = 0.01  # smoothing length of the residual, times the target's bounding-box diagonal
 OWN_SHARE = 0.02  # a source piece a target piece contributes most to, with this share of its vertices
 MIRRORED = 0.03  # a vertex-connected region of flipped images holding this share of the area is a mirror
+HIDDEN = 0.05  # a UV island below this share of its source piece's texel density carries no texture
 MIRROR_RINGS = 3  # rings of right vertices around a mirrored region that its proper fit also reads
 
 
@@ -149,13 +159,47 @@ def _unmirror(X, Pw, F, flipped, area, min_share):
     return out, regions
 
 
+def hidden_triangles(source_vertices, source_faces, source_uvs, source_islands=None, pieces=None,
+                     share: float = HIDDEN) -> np.ndarray:
+    """(m_A,) bool: source triangles of a UV island whose texel density (UV area / surface
+    area) is below `share` of its piece's (pieces (m_A,) per triangle, default the welded
+    connected components); source_uvs (m_A, 3, 2) corner UVs; source_islands (m_A,) their
+    islands (core.uv_transfer.uv_islands when None). A piece keeps at least one island."""
+    from .uv_transfer import uv_islands
+
+    sv = np.asarray(source_vertices, float)
+    sf = np.asarray(source_faces, np.int64)
+    uv = np.asarray(source_uvs, float)
+    isl = np.asarray(uv_islands(sf, uv, sv) if source_islands is None else source_islands).ravel()
+    if pieces is None:
+        lab = _weld(sv)
+        pieces = _pieces(int(lab.max()) + 1, lab[sf])[lab][sf[:, 0]]
+    q = sv[sf]
+    a3 = 0.5 * np.linalg.norm(np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]), axis=1)
+    e, f = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    auv = 0.5 * np.abs(e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0])
+    _, key = np.unique(np.stack([pieces, isl], axis=1), axis=0, return_inverse=True)
+    key = np.asarray(key).ravel()
+    i_uv, i_3 = np.bincount(key, auv), np.bincount(key, a3)
+    p_uv, p_3 = np.bincount(pieces, auv), np.bincount(pieces, a3)
+    kp = np.zeros(len(i_uv), np.int64)
+    kp[key] = pieces
+    dens = i_uv / np.maximum(i_3, 1e-300)
+    low = (dens < share * (p_uv / np.maximum(p_3, 1e-300))[kp])[key] & (a3 > 0)
+    # a piece wholly of low islands (not possible at share < 1: its density is their mean) keeps them
+    keep = np.bincount(pieces, ~low) == 0
+    return low & ~keep[pieces]
+
+
 def texture_map(source_vertices, source_faces, target_vertices, target_faces, triangles, barycentric,
-                smoothing: float = SMOOTHING) -> TextureMap:
+                smoothing: float = SMOOTHING, source_uvs=None, source_islands=None) -> TextureMap:
     """The map to carry a texture through (module doc).
 
     source_vertices (n_A, 3), source_faces (m_A, 3): the source in the map's pose;
     target_vertices (n_B, 3), target_faces (m_B, 3): the target in the map's pose (vertices
-    split at seams are welded here); triangles (n_B,), barycentric (n_B, 3): the dense map.
+    split at seams are welded here); triangles (n_B,), barycentric (n_B, 3): the dense map;
+    source_uvs (m_A, 3, 2), source_islands (m_A,): the source's corner UVs and their islands
+    (optional: with them, triangles that carry no texture are left out, hidden_triangles).
     """
     import robust_laplacian
 
@@ -171,10 +215,14 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     P = np.einsum("nc,ncd->nd", bary, sv[sf[tri]])
     q0 = tv[tf]
     t_area = 0.5 * np.linalg.norm(np.cross(q0[:, 1] - q0[:, 0], q0[:, 2] - q0[:, 0]), axis=1)
+    hidden = np.zeros(len(sf), bool)
+    if source_uvs is not None:
+        hidden = hidden_triangles(sv, sf, source_uvs, source_islands)
     folded0 = _folded(P, tf, sv, sf, tri, t_area)
+    if not folded0.any():  # an exact map keeps itself
+        return TextureMap(tri, bary, False, 0.0, 0.0)
+    folded0 |= hidden[tri][tf].any(axis=1)
     before = float(folded0.sum() / max(int((t_area > 0).sum()), 1))
-    if not folded0.any():
-        return TextureMap(tri, bary, False, before, before)
 
     lab = _weld(tv)
     n_w = int(lab.max()) + 1
@@ -203,6 +251,7 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
         allowed[p] = (owner == p) & (W[p] >= OWN_SHARE * size[p]) & (W[p] > 0)
         allowed[p, int(W[p].argmax())] = True
     stray = ~allowed[t_piece, landed]  # mapped onto a piece its own piece does not own
+    stray |= hidden[tri[first]]  # mapped onto a triangle that carries no texture
 
     # similarity and smoothed residual; strays weigh nothing (their residual is filled in)
     w = np.where(stray, 0.0, m)
@@ -226,7 +275,7 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
         for gi in np.unique(vg[which]):
             sel = np.flatnonzero(vg[which] == gi)
             out_t[sel], out_b[sel] = project_facing(sv, sf, points[which[sel]], normal[which[sel]],
-                                                    face_subset=np.flatnonzero(keys[gi][tri_piece]))
+                                                    face_subset=np.flatnonzero(keys[gi][tri_piece] & ~hidden))
         return out_t, out_b
 
     out_t, out_b = project(Q, np.arange(n_w))
@@ -249,7 +298,8 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
             out_t[fit], out_b[fit] = t1, b1
     ntri, nbary = out_t[lab], out_b[lab]
     Pn = np.einsum("nc,ncd->nd", nbary, sv[sf[ntri]])
-    after = float(_folded(Pn, tf, sv, sf, ntri, t_area).sum() / max(int((t_area > 0).sum()), 1))
+    folded1 = _folded(Pn, tf, sv, sf, ntri, t_area) | hidden[ntri][tf].any(axis=1)
+    after = float(folded1.sum() / max(int((t_area > 0).sum()), 1))
     if after >= before:
         return TextureMap(tri, bary, False, before, after)
     return TextureMap(ntri, nbary, True, before, after)

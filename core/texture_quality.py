@@ -117,8 +117,11 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
     Returns {"collapsed", "flipped", "collapsed_area", "flipped_area" (the same as shares of
     the target's area), "stretched", "island_stretch_median", "island_stretch_l2",
     "stretch_median", "stretch_l2", "source_island_stretch_median", "source_island_stretch_l2",
-    "source_stretch_median", "source_stretch_l2", "n_triangles"}.
+    "source_stretch_median", "source_stretch_l2", "n_triangles", "hidden" (share reading a source
+    triangle that carries no texture, core.texture_map.hidden_triangles: its UV island is a
+    speck of the atlas; such a triangle reads one colour and is not counted collapsed)}.
     """
+    from .texture_map import hidden_triangles
     from .uv_transfer import uv_islands
 
     v = np.asarray(target_vertices, float)
@@ -155,7 +158,8 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
             "stretched": float(stretched.sum() / n), "island_stretch_median": med, "island_stretch_l2": l2n,
             "stretch_median": st["median"], "stretch_l2": st["l2"],
             "source_island_stretch_median": s_med, "source_island_stretch_l2": s_l2n,
-            "source_stretch_median": ss["median"], "source_stretch_l2": ss["l2"], "n_triangles": int(has.sum())}
+            "source_stretch_median": ss["median"], "source_stretch_l2": ss["l2"], "n_triangles": int(has.sum()),
+            "hidden": float((has & hidden_triangles(sv, sf, suv, isl)[ref]).sum() / n)}
 
 
 def triangle_texel_scales(vertices: np.ndarray, faces: np.ndarray, corner_uvs: np.ndarray) -> np.ndarray:

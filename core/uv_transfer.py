@@ -266,7 +266,7 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
                         target_loop_starts: np.ndarray | None = None,
                         source_vertices: np.ndarray | None = None,
                         source_islands: np.ndarray | None = None,
-                        resolve_seams: bool = True) -> TransferResult:
+                        resolve_seams: bool = True, hidden: np.ndarray | None = None) -> TransferResult:
     """Pull the source's corner UVs through a map B vertex -> point on A, seam-aware.
 
     source_faces (mA, 3), source_corner_uvs (mA, 3, 2): A's triangles and their corner UVs.
@@ -277,6 +277,8 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
     source_vertices (nA, 3) are required for seam resolution (3D nearest points); without
     them, or with resolve_seams=False, corners are interpolated naively.
     source_islands: (mA,) precomputed uv_islands (computed when None).
+    hidden: optional (mA,) bool, source triangles that carry no texture
+    (core.texture_map.hidden_triangles): never a face's reference triangle.
 
     A corner is re-expressed when its mapped triangle is not reachable from its face's
     reference triangle (nearest to the mapped centroid) through UV-continuous edges within
@@ -323,7 +325,8 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
     centroid = np.zeros((n_faces, 3))
     np.add.at(centroid, face_of_loop, loop_p)
     centroid /= counts[:, None]
-    ref_tri, _, _ = project_to_surface(sv, sf, centroid)
+    shown = None if hidden is None or not np.any(hidden) else np.flatnonzero(~np.asarray(hidden, bool))
+    ref_tri, _, _ = project_to_surface(sv, sf, centroid, face_subset=shown)
     face_isl = islands[ref_tri]
     reach = np.zeros(n_faces)
     np.maximum.at(reach, face_of_loop, np.linalg.norm(loop_p - centroid[face_of_loop], axis=1))

@@ -15,7 +15,8 @@ What it writes (and nothing else):
 - on every target mesh, a new UV map `new_name` (default: `uv_name`) holding per-loop UVs
   from the seam-aware core transfer (core.uv_transfer.transfer_corner_uvs) through the
   texture map (core.texture_map: the dense map smoothed, each target piece kept on the
-  source pieces it owns; the dense map itself when that folds fewer triangles). An existing
+  source pieces it owns, off the source's textureless UV specks, hidden_triangles, which are
+  then never a face's reference either; the dense map itself when that folds fewer triangles). An existing
   map of that name is never overwritten: the call is refused (pass another new_name).
 - assign_material=True: the source materials used under each target polygon are appended
   to the target mesh's materials (existing ones stay in their slots) and the polygons'
@@ -40,7 +41,7 @@ import numpy as np
 
 import bpy
 
-from .core.texture_map import texture_map
+from .core.texture_map import hidden_triangles, texture_map
 from .core.texture_quality import texture_quality
 from .core.uv_transfer import transfer_corner_uvs, uv_islands
 from .uv_inputs import (MAX_UV_MAPS, UVWriteError, _pointmap_arrays, _source_materials,  # noqa: F401
@@ -76,13 +77,14 @@ def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name
                            f"source has {len(sa.faces)}; run the pipeline again")
     pos = np.asarray(sa.positions[min(max(shape, 0), sa.n_shapes - 1)], float)
     t_pos = np.asarray(sb.positions[min(max(t_shape, 0), sb.n_shapes - 1)], float)
-    tm = None
-    if smooth_map:
-        tm = texture_map(pos, sa.faces, t_pos, sb.faces, tri, bary)
-        tri, bary = tm.triangles, tm.barycentric
+    tm = hidden = None
     islands = uv_islands(sa.faces, suv, pos)
+    if smooth_map:
+        hidden = hidden_triangles(pos, sa.faces, suv, islands)
+        tm = texture_map(pos, sa.faces, t_pos, sb.faces, tri, bary, source_uvs=suv, source_islands=islands)
+        tri, bary = tm.triangles, tm.barycentric
     res = transfer_corner_uvs(sa.faces, suv, tri, bary, target_loop_vertices=loops, target_loop_starts=starts,
-                              source_vertices=pos, source_islands=islands)
+                              source_vertices=pos, source_islands=islands, hidden=hidden)
     quality = texture_quality(t_pos, sb.faces, res.loop_uvs[sb.tri_loops], pos, sa.faces, suv,
                               res.face_triangles[sb.tri_polygon], source_islands=islands)
     mats, tri_mat = _source_materials(sa, src_parts) if (assign_material or bake) else ([], None)

@@ -5,7 +5,7 @@ import pytest
 
 from core.metrics import vertices_as_points
 from core.mesh import Mesh
-from core.texture_map import texture_map
+from core.texture_map import hidden_triangles, texture_map
 from core.surface_points import project_to_surface
 from core.texture_quality import texture_quality
 from synthetic_shapes import icosphere, noisy_vertex_map
@@ -97,3 +97,29 @@ def test_mirrored_region_is_turned_back():
     tri, bary, _ = project_to_surface(v, m.faces, img)
     tm = texture_map(v, m.faces, v, m.faces, tri, bary)
     assert tm.smoothed and tm.folded_before > 0.2 and tm.folded_after < 0.05
+
+
+def test_map_leaves_a_textureless_cap():
+    """A sphere's bottom cap (z < -0.7) is its own UV island drawn as a speck (1/100 of the
+    texel density: a cap closing a piece, Soldier's neck), and the dense map lays the band
+    above it (-0.7 < z < -0.3) onto the cap. With the UVs the texture map puts no point on
+    the cap and keeps the band near its true place."""
+    m = icosphere(4)
+    v, f = m.vertices, m.faces
+    cap = (v[f][:, :, 2] < -0.7).all(axis=1)
+    uv = 0.5 + 0.25 * v[f][:, :, :2]
+    uv[cap] = [0.9, 0.05] + 0.0025 * v[f][cap][:, :, :2]
+    assert np.array_equal(hidden_triangles(v, f, uv), cap)
+    assert texture_quality(v, f, uv, v, f, uv, np.arange(len(f)))["hidden"] == pytest.approx(cap.mean())
+    band = (v[:, 2] > -0.7) & (v[:, 2] < -0.3)
+    img = v.copy()
+    img[band] = v[band] * [0.3, 0.3, 0.0] + [0, 0, -0.97]  # the band pulled down onto the cap
+    tri, bary, _ = project_to_surface(v, f, img)
+    assert cap[tri[band]].all()
+    tm = texture_map(v, f, v, f, tri, bary, source_uvs=uv)
+    assert tm.smoothed and not cap[tm.triangles].any()
+    pts = np.einsum("nc,ncd->nd", tm.barycentric, v[f[tm.triangles]])
+    err = np.linalg.norm(pts - v, axis=1)
+    assert np.median(err[band]) < 0.5 * np.median(np.linalg.norm(img - v, axis=1)[band])
+    # without the UVs the band stays on the cap
+    assert cap[texture_map(v, f, v, f, tri, bary).triangles[band]].mean() > 0.5
