@@ -34,11 +34,12 @@ closing a piece where it meets another, drawn by the artist as a speck of the at
 Soldier's head piece is closed at the neck by a cap of 13 % of its area on 0.3 % of its UV
 area, density 1/50 of the rest, and the dense map lays 77 % of Michelle's head vertices
 there). Target vertices whose dense image lies on such a triangle are strays (their residual
-is filled in from their neighbours), no point is projected onto one, and a target triangle
-with a corner on one counts as folded (its texture collapses to a speck) in the test below.
+is filled in from their neighbours) and no point is projected onto one. The test below does
+not count them (an exact map lands on the specks it should: a cap reads the cap).
 
 The result is used only when its image has fewer folded (collapsed or flipped) target
-triangles than the dense map's (core.metrics.fold_shares' test); an exact map keeps itself.
+triangles than the dense map's (core.metrics.fold_shares' test); an exact map keeps itself, and
+so does a map that puts every target vertex at its own place (a character onto itself).
 The dense map itself (p2p npz, bone agreement) is not changed.
 """
 from __future__ import annotations
@@ -219,10 +220,10 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     if source_uvs is not None:
         hidden = hidden_triangles(sv, sf, source_uvs, source_islands)
     folded0 = _folded(P, tf, sv, sf, tri, t_area)
-    if not folded0.any():  # an exact map keeps itself
-        return TextureMap(tri, bary, False, 0.0, 0.0)
-    folded0 |= hidden[tri][tf].any(axis=1)
     before = float(folded0.sum() / max(int((t_area > 0).sum()), 1))
+    on_itself = len(tv) and np.abs(P - tv).max() <= 1e-9 * float(np.linalg.norm(tv.max(0) - tv.min(0)))
+    if not folded0.any() or on_itself:  # nothing to smooth; or each target vertex on itself (a self map)
+        return TextureMap(tri, bary, False, before, before)
 
     lab = _weld(tv)
     n_w = int(lab.max()) + 1
@@ -298,8 +299,7 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
             out_t[fit], out_b[fit] = t1, b1
     ntri, nbary = out_t[lab], out_b[lab]
     Pn = np.einsum("nc,ncd->nd", nbary, sv[sf[ntri]])
-    folded1 = _folded(Pn, tf, sv, sf, ntri, t_area) | hidden[ntri][tf].any(axis=1)
-    after = float(folded1.sum() / max(int((t_area > 0).sum()), 1))
+    after = float(_folded(Pn, tf, sv, sf, ntri, t_area).sum() / max(int((t_area > 0).sum()), 1))
     if after >= before:
         return TextureMap(tri, bary, False, before, after)
     return TextureMap(ntri, nbary, True, before, after)

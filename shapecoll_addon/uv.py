@@ -16,7 +16,7 @@ What it writes (and nothing else):
   from the seam-aware core transfer (core.uv_transfer.transfer_corner_uvs) through the
   texture map (core.texture_map: the dense map smoothed, each target piece kept on the
   source pieces it owns, off the source's textureless UV specks, hidden_triangles, which are
-  then never a face's reference either; the dense map itself when that folds fewer triangles). An existing
+  then never a face's reference either (when the smoothed map is used); the dense map itself when that folds fewer triangles). An existing
   map of that name is never overwritten: the call is refused (pass another new_name).
 - assign_material=True: the source materials used under each target polygon are appended
   to the target mesh's materials (existing ones stay in their slots) and the polygons'
@@ -83,6 +83,8 @@ def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name
         hidden = hidden_triangles(pos, sa.faces, suv, islands)
         tm = texture_map(pos, sa.faces, t_pos, sb.faces, tri, bary, source_uvs=suv, source_islands=islands)
         tri, bary = tm.triangles, tm.barycentric
+        if not tm.smoothed:  # the dense map as given (an exact map reads the specks it lands on)
+            hidden = None
     res = transfer_corner_uvs(sa.faces, suv, tri, bary, target_loop_vertices=loops, target_loop_starts=starts,
                               source_vertices=pos, source_islands=islands, hidden=hidden)
     quality = texture_quality(t_pos, sb.faces, res.loop_uvs[sb.tri_loops], pos, sa.faces, suv,

@@ -100,22 +100,26 @@ def test_mirrored_region_is_turned_back():
 
 
 def test_map_leaves_a_textureless_cap():
-    """A sphere's bottom cap (z < -0.7) is its own UV island drawn as a speck (1/100 of the
-    texel density: a cap closing a piece, Soldier's neck), and the dense map lays the band
-    above it (-0.7 < z < -0.3) onto the cap. With the UVs the texture map puts no point on
+    """A sphere's bottom cap (z < -0.9) is its own UV island drawn as a speck (1/100 of the
+    texel density: a cap closing a piece, Soldier's neck), the dense map lays the band
+    above it (-0.9 < z < -0.5) onto the cap and is noisy elsewhere. With the UVs the texture map puts no point on
     the cap and keeps the band near its true place."""
     m = icosphere(4)
     v, f = m.vertices, m.faces
-    cap = (v[f][:, :, 2] < -0.7).all(axis=1)
+    cap = (v[f][:, :, 2] < -0.9).all(axis=1)
     uv = 0.5 + 0.25 * v[f][:, :, :2]
     uv[cap] = [0.9, 0.05] + 0.0025 * v[f][cap][:, :, :2]
     assert np.array_equal(hidden_triangles(v, f, uv), cap)
     assert texture_quality(v, f, uv, v, f, uv, np.arange(len(f)))["hidden"] == pytest.approx(cap.mean())
-    band = (v[:, 2] > -0.7) & (v[:, 2] < -0.3)
+    band = (v[:, 2] > -0.9) & (v[:, 2] < -0.5)
     img = v.copy()
-    img[band] = v[band] * [0.3, 0.3, 0.0] + [0, 0, -0.97]  # the band pulled down onto the cap
+    img[band] = v[band] * [0.2, 0.2, 0.0] + [0, 0, -0.99]  # the band pulled down onto the cap
     tri, bary, _ = project_to_surface(v, f, img)
     assert cap[tri[band]].all()
+    top = v[:, 2] > -0.5  # and noisy elsewhere, so that smoothing pays
+    noisy = noisy_vertex_map(m, np.arange(len(v)), share=0.15, rings=2, seed=3)
+    t2, b2 = vertices_as_points(m, noisy)
+    tri[top], bary[top] = t2[top], b2[top]
     tm = texture_map(v, f, v, f, tri, bary, source_uvs=uv)
     assert tm.smoothed and not cap[tm.triangles].any()
     pts = np.einsum("nc,ncd->nd", tm.barycentric, v[f[tm.triangles]])
