@@ -42,7 +42,8 @@ tests/test_matching_characters.py): 10/12, was 6/12.
 
 Measured 2026-12-18 afternoon with core.shape_difference.finite_k2 (shapes meshed unlike their
 base get the finite functional map; shared triangulations are computed as before), load 9-14,
-initial pairs in a seeded uniform order, as many as the session allowed: every initial base pair of a seeded uniform sample gave all right: ict20 87/87 (of 400), ict20_turned 18/18, ict12 19/19, ict12_turned 18/18, cat_lion 19/19, cat_lion_turned 18/18 (load 9-14, 2026-12-18 afternoon, each operator's weight: extrinsic ~0.93, conformal ~0.06, area ~0.01 on ICT 20; the every-pair sweep of benchmarks/bench_matching_goals.py --goals remeshed could not finish at this load; the sample: all pairs in a seeded random order, as many as finished, the same match_collections calls).
+initial pairs in a seeded uniform order, as many as the session allowed: every initial base pair of a seeded uniform sample gave all right: ict20 228/228 (of 400), ict20_turned 50/50, ict12 51/51, ict12_turned 50/50, cat_lion 50/50, cat_lion_turned 50/50 (load 5-14, 2026-12-18 afternoon, each operator's weight: extrinsic ~0.93, conformal ~0.06, area ~0.01 on ICT 20; the every-pair sweep of benchmarks/bench_matching_goals.py --goals remeshed could not finish at this load; the sample: all pairs in a seeded random order, as many as finished, the same match_collections calls); at 847ca23, --pairs 8, load ~7: unchanged cat_lion 8/8, ict20
+8/8; extra_shapes draws 0 and 1 1.00, 0.95 (as before).
 """
 from __future__ import annotations
 
