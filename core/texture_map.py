@@ -216,9 +216,13 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     P = np.einsum("nc,ncd->nd", bary, sv[sf[tri]])
     q0 = tv[tf]
     t_area = 0.5 * np.linalg.norm(np.cross(q0[:, 1] - q0[:, 0], q0[:, 2] - q0[:, 0]), axis=1)
+    # the source's pieces (per vertex, per triangle): hidden_triangles' and the ownership below
+    s_lab = _weld(sv)
+    s_piece = _pieces(int(s_lab.max()) + 1, s_lab[sf])[s_lab]
+    tri_piece = s_piece[sf[:, 0]]
     hidden = np.zeros(len(sf), bool)
     if source_uvs is not None:
-        hidden = hidden_triangles(sv, sf, source_uvs, source_islands)
+        hidden = hidden_triangles(sv, sf, source_uvs, source_islands, pieces=tri_piece)
     folded0 = _folded(P, tf, sv, sf, tri, t_area)
     before = float(folded0.sum() / max(int((t_area > 0).sum()), 1))
     on_itself = len(tv) and np.abs(P - tv).max() <= 1e-9 * float(np.linalg.norm(tv.max(0) - tv.min(0)))
@@ -237,9 +241,6 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     m = np.where(m > 0, m, max(float(m.mean()), 1e-300))  # vertices of no triangle keep their point
 
     # target pieces and the source pieces they own
-    s_lab = _weld(sv)
-    s_piece = _pieces(int(s_lab.max()) + 1, s_lab[sf])[s_lab]
-    tri_piece = s_piece[sf[:, 0]]
     t_piece = _pieces(n_w, F)
     n_sp, n_tp = int(s_piece.max()) + 1, int(t_piece.max()) + 1
     landed = tri_piece[tri[first]]  # (n_w,) source piece each welded target vertex maps to
