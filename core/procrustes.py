@@ -207,8 +207,9 @@ def sdp_relaxation(P: np.ndarray, Q: np.ndarray, allowed: np.ndarray, solver: st
 
     Returns (lower_bound, Xrel (n2, n1), r (d^2,), Y list of (m_i, d^2), rows list);
     stats (a dict), when given, gets the solver's "status" and "iterations"."""
-    import cvxpy as cp
+    from .solver_import import cvxpy
 
+    cp = cvxpy()
     d, n1 = P.shape
     n2 = Q.shape[1]
     d2 = d * d

@@ -96,3 +96,42 @@ def test_a_stalling_one_block_sdp_falls_back_to_columns_and_says_so():
     P, Q, _, _ = cloud_pair(12, 12, 3, 0.02, 0)
     res = procrustes_match(P, Q)
     assert res.sdp_status.startswith("12 column(s) per block: optimal after") and "then" not in res.sdp_status
+
+
+_SOLVER_IMPORT_PROBE = r"""
+import json, sys
+import numpy as np
+from core.solver_import import cvxpy
+cp = cvxpy()
+during = sorted(m for m in ("scipy.signal", "scipy.stats") if m in sys.modules)
+x = cp.Variable(2)
+prob = cp.Problem(cp.Minimize(cp.sum_squares(x - np.array([1.0, 2.0]))), [x >= 0])
+prob.solve(solver="SCS", eps_abs=1e-9, eps_rel=1e-9)
+import cvxpy.lin_ops.canon_backend as cb
+import cvxpy.lin_ops.tree_mat as tm
+conv = cb.convolve(np.array([1.0, 2.0]), np.array([1.0, -1.0]))  # the deferred wrappers call scipy's
+conv2 = tm.fftconvolve(np.array([1.0, 2.0]), np.array([1.0, -1.0]))
+import scipy.signal
+print(json.dumps({"during": during, "x": list(map(float, x.value)), "conv": np.ravel(conv).tolist(), "conv2": np.ravel(conv2).tolist(),
+                  "real": hasattr(scipy.signal, "butter")}))
+"""
+
+
+def test_cvxpy_imported_without_scipy_signal_and_stats_still_solves():
+    """core.solver_import: cvxpy is imported without scipy.signal / scipy.stats, solves, a
+    convolution by the names cvxpy took still reaches scipy.signal's, and a later import of
+    scipy.signal gets the real module (not the stand-in)."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = subprocess.run([sys.executable, "-c", _SOLVER_IMPORT_PROBE], cwd=Path(__file__).resolve().parents[1],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["during"] == []
+    np.testing.assert_allclose(res["x"], [1.0, 2.0], atol=1e-5)
+    np.testing.assert_allclose(res["conv"], [1.0, 1.0, -2.0], atol=1e-12)
+    np.testing.assert_allclose(res["conv2"], [1.0, 1.0, -2.0], atol=1e-12)
+    assert res["real"]

@@ -1,0 +1,69 @@
+"""Importing cvxpy (the certificate's modelling layer, core.procrustes.sdp_relaxation) without
+the scipy modules it only needs for atoms the certificate never uses.
+
+`import cvxpy` 1.7 runs `from scipy.signal import convolve` (cvxpy.lin_ops.canon_backend),
+`from scipy.signal import fftconvolve` (tree_mat) and `from scipy.stats import entropy`
+(quantum_rel_entr): scipy.signal and scipy.stats are ~80 % of its import (1.1 -> 0.2 s of CPU
+measured on the shared machine, the 10 shapes of cat/lion's `python -m core match` run in
+~10 s). cvxpy() imports cvxpy with those names bound to small wrappers that import the real
+function on their first call (so a convolution atom still works), and only while cvxpy is
+imported: scipy.signal / scipy.stats not yet imported are put in sys.modules as stand-ins
+for the duration of that import and removed after it, so any later `import scipy.signal`
+(here or in Blender) gets the real module. Modules already imported are used as they are.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import threading
+import types
+
+# the names cvxpy's import takes from these modules (cvxpy 1.7)
+DEFERRED = {"scipy.signal": ("convolve", "fftconvolve"), "scipy.stats": ("entropy",)}
+_lock = threading.Lock()
+
+
+def _deferred(module: str, name: str):
+    def call(*args, **kwargs):
+        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+
+    call.__name__ = call.__qualname__ = name
+    call.__doc__ = f"{module}.{name}, imported on the first call (core.solver_import)"
+    return call
+
+
+def cvxpy():
+    """The cvxpy module (module docstring: imported without scipy.signal / scipy.stats)."""
+    mod = sys.modules.get("cvxpy")
+    if mod is not None and getattr(mod, "Problem", None) is not None:
+        return mod
+    with _lock:
+        placed = []
+        try:
+            for module, names in DEFERRED.items():
+                if module not in sys.modules:
+                    stand_in = types.ModuleType(module, f"stand-in for {module} while cvxpy is imported")
+                    for name in names:
+                        setattr(stand_in, name, _deferred(module, name))
+                    sys.modules[module] = stand_in
+                    placed.append((module, stand_in))
+            import cvxpy as cp
+        finally:
+            for module, stand_in in placed:
+                if sys.modules.get(module) is stand_in:
+                    del sys.modules[module]
+    return cp
+
+
+def prefetch() -> threading.Thread:
+    """Start cvxpy() on a daemon thread and return it (a run that will certify overlaps the
+    import with its reading and Laplacians; a later cvxpy() waits for it on the lock)."""
+    def load():
+        try:
+            cvxpy()
+        except Exception:  # pragma: no cover - the certificate's own import reports it
+            pass
+
+    t = threading.Thread(target=load, name="shapecoll-import-cvxpy", daemon=True)
+    t.start()
+    return t
