@@ -77,7 +77,7 @@ class TextureMap:
 
 
 def _weld(vertices):
-    from .uv_transfer import _position_labels
+    from .uv_islands import _position_labels
 
     return _position_labels(vertices)
 
@@ -166,7 +166,7 @@ def hidden_triangles(source_vertices, source_faces, source_uvs, source_islands=N
     area) is below `share` of its piece's (pieces (m_A,) per triangle, default the welded
     connected components); source_uvs (m_A, 3, 2) corner UVs; source_islands (m_A,) their
     islands (core.uv_transfer.uv_islands when None). A piece keeps at least one island."""
-    from .uv_transfer import uv_islands
+    from .uv_islands import uv_islands
 
     sv = np.asarray(source_vertices, float)
     sf = np.asarray(source_faces, np.int64)

@@ -122,7 +122,7 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
     speck of the atlas; such a triangle reads one colour and is not counted collapsed)}.
     """
     from .texture_map import hidden_triangles
-    from .uv_transfer import uv_islands
+    from .uv_islands import uv_islands
 
     v = np.asarray(target_vertices, float)
     f = np.asarray(target_faces, np.int64)

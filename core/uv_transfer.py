@@ -28,34 +28,27 @@ gives the chosen chart's own UV there: with an exact map the transfer is exact.
 
 Public API (no bpy):
     uv_islands(faces, corner_uvs, vertices=None) -> (m,) island id per face
-    closest_points_on_triangles, project_to_surface: re-exported from core.surface_points
     chart_adjacency(faces, corner_uvs, vertices=None) -> (m, m) UV-continuous neighbours
+        (both re-exported from core.uv_islands; the local chart patches: core.chart_patches)
+    closest_points_on_triangles, project_to_surface: re-exported from core.surface_points
     transfer_corner_uvs(...) -> TransferResult
     corner_uv_errors: a measurement (triangle_texel_scales, stretched_faces: re-exported from
         core.texture_quality, which also judges a carried map: texture_quality)
-    read_obj_uv_mesh(path) -> Mesh with uvs (OBJ vt, fan-triangulated like core.mesh)
+    read_obj_uv_mesh(path) -> Mesh with uvs (OBJ vt, fan-triangulated like core.mesh;
+        re-exported from core.uv_obj)
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse import csgraph
-from scipy.spatial import cKDTree
 
-from .errors import MeshError, ShapeCollError
-from .mesh import Mesh
+from .chart_patches import _in_patch, _local_patches
 from .surface_points import _planar_barycentric, closest_points_on_triangles, project_to_surface  # noqa: F401 (re-exported)
 from .texture_quality import stretched_faces, triangle_texel_scales  # noqa: F401 (re-exported)
-
-UV_TOLERANCE = 1e-6  # UVs closer than this (in UV units) are "equal" at a shared corner
-WELD_TOLERANCE = 1e-7  # positions closer than this * bbox diagonal are one vertex (glTF seam splits)
-
-
-class UVTransferError(ShapeCollError):
-    """UV transfer inputs are inconsistent (shapes, indices, missing UVs)."""
+from .uv_islands import (UV_TOLERANCE, WELD_TOLERANCE, UVTransferError, _position_labels,  # noqa: F401 (re-exported)
+                         chart_adjacency, uv_islands)
+from .uv_obj import read_obj_uv_mesh  # noqa: F401 (re-exported)
 
 
 @dataclass
@@ -100,56 +93,6 @@ class TransferResult:
         return self.loop_uvs.reshape(n_faces, 3, 2)
 
 
-# --------------------------------------------------------------------------- islands
-
-def _position_labels(vertices: np.ndarray, tolerance: float = WELD_TOLERANCE) -> np.ndarray:
-    """(n,) label per vertex; vertices at the same position (within tolerance * diag) share one."""
-    v = np.asarray(vertices, float)
-    diag = float(np.linalg.norm(v.max(0) - v.min(0))) or 1.0
-    pairs = cKDTree(v).query_pairs(tolerance * diag, output_type="ndarray")
-    n = len(v)
-    if not len(pairs):
-        return np.arange(n)
-    g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return csgraph.connected_components(g, directed=False)[1]
-
-
-def uv_islands(faces: np.ndarray, corner_uvs: np.ndarray, vertices: np.ndarray | None = None,
-               tolerance: float = UV_TOLERANCE) -> np.ndarray:
-    """(m,) UV island id per face, ids 0..n_islands-1 in order of first face.
-
-    Two faces are in one island when they share a vertex and have equal UVs (within
-    `tolerance`) at that shared corner; islands are the connected components. With
-    `vertices` (n, 3), vertices at the same position count as shared (meshes split at seams
-    or hard edges on import).
-    """
-    faces = np.asarray(faces, np.int64)
-    uv = np.asarray(corner_uvs, float)
-    m = len(faces)
-    if uv.shape != (m, 3, 2):
-        raise UVTransferError(f"uv_islands: corner_uvs must be ({m}, 3, 2) for {m} faces, got {uv.shape}")
-    vid = faces.ravel()
-    if vertices is not None:
-        vid = _position_labels(vertices)[vid]
-    q = np.floor(uv.reshape(-1, 2) / tolerance + 0.5).astype(np.int64)
-    keys = np.column_stack([vid, q])
-    _, corner_node = np.unique(keys, axis=0, return_inverse=True)
-    corner_node = corner_node.ravel()
-    n_nodes = int(corner_node.max()) + 1
-    face_of_corner = np.repeat(np.arange(m), 3)
-    # bipartite graph faces <-> (vertex, uv) nodes; components = islands
-    g = sp.coo_matrix((np.ones(3 * m), (face_of_corner, m + corner_node)), shape=(m + n_nodes, m + n_nodes))
-    _, label = csgraph.connected_components(g, directed=False)
-    _, ids = np.unique(label[:m], return_inverse=True)
-    # renumber by first occurrence for stable ids
-    first = np.full(ids.max() + 1, m, np.int64)
-    np.minimum.at(first, ids, np.arange(m))
-    order = np.argsort(first, kind="stable")
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return rank[ids.ravel()]
-
-
 # --------------------------------------------------------------------------- transfer
 
 def _target_loops(target_faces, target_loop_vertices, target_loop_starts, n_target_vertices):
@@ -171,92 +114,6 @@ def _target_loops(target_faces, target_loop_vertices, target_loop_starts, n_targ
         raise UVTransferError(
             f"target faces use vertex {int(loops.max())} but the map covers {n_target_vertices} target vertices")
     return loops, starts
-
-
-def chart_adjacency(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
-                    source_vertices: np.ndarray | None = None, tolerance: float = UV_TOLERANCE) -> sp.csr_matrix:
-    """(mA, mA) sparse 0/1 matrix: triangles sharing an edge with equal UVs at both ends
-    (UV-continuous neighbours; the diagonal is set). With source_vertices, coincident
-    positions count as one vertex."""
-    f = np.asarray(source_faces, np.int64)
-    uv = np.asarray(source_corner_uvs, float)
-    vid = f if source_vertices is None else _position_labels(source_vertices)[f]
-    q = np.floor(uv / tolerance + 0.5).astype(np.int64)  # (m, 3, 2)
-    rows = []
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        a, b = vid[:, i], vid[:, j]
-        qa, qb = q[:, i], q[:, j]
-        swap = a > b
-        lo = np.where(swap, b, a)
-        hi = np.where(swap, a, b)
-        qlo = np.where(swap[:, None], qb, qa)
-        qhi = np.where(swap[:, None], qa, qb)
-        rows.append(np.column_stack([lo, hi, qlo, qhi]))
-    keys = np.vstack(rows)  # (3m, 6), edge e of triangle t at row e*m + t
-    _, key_id = np.unique(keys, axis=0, return_inverse=True)
-    key_id = key_id.ravel()
-    m = len(f)
-    tri_of_row = np.tile(np.arange(m), 3)
-    inc = sp.csr_matrix((np.ones(3 * m), (tri_of_row, key_id)), shape=(m, int(key_id.max()) + 1))
-    adj = (inc @ inc.T).tocsr()
-    adj.data[:] = 1.0
-    return adj
-
-
-def _local_patches(face_ref_tri, centroid, radius, tri_centroid, tri_radius, adjacency, needed, max_rings=64):
-    """Sparse (n_faces, mA) 0/1 patch per target face: source triangles reachable from the
-    face's reference triangle through UV-continuous edges, staying within `radius` of the
-    face's mapped centroid. A face's patch grows ring by ring until it holds all the face's
-    `needed` triangles (face index, triangle index arrays) or stops growing."""
-    n = len(face_ref_tri)
-    m = adjacency.shape[0]
-    nf, nt = (np.asarray(x, np.int64) for x in needed)
-    need_key = nf * m + nt
-    done_rows, done_cols = [], []
-    active = np.arange(n)
-    cur = sp.csr_matrix((np.ones(n), (np.arange(n), face_ref_tri)), shape=(n, m))
-    for ring in range(max_rings + 1):
-        coo = cur.tocoo()
-        g_row = active[coo.row]
-        keys = g_row * m + coo.col
-        sel = np.isin(nf, active)
-        missing = sel & ~np.isin(need_key, keys)
-        incomplete = np.zeros(n, bool)
-        incomplete[nf[missing]] = True
-        if ring == max_rings:
-            incomplete[:] = False
-        fin = ~incomplete[g_row]
-        done_rows.append(g_row[fin])
-        done_cols.append(coo.col[fin])
-        keep_local = np.flatnonzero(incomplete[active])
-        if not len(keep_local):
-            break
-        sub = cur[keep_local]
-        active = active[keep_local]
-        grown = (sub @ adjacency).tocoo()
-        d = np.linalg.norm(tri_centroid[grown.col] - centroid[active[grown.row]], axis=1) - tri_radius[grown.col]
-        ok = d <= radius[active[grown.row]]
-        new = sp.csr_matrix((np.ones(int(ok.sum())), (grown.row[ok], grown.col[ok])), shape=(len(active), m))
-        stalled = np.diff(new.indptr) == np.diff(sub.indptr)
-        if stalled.any():  # these patches cannot grow: final as they are
-            sc = sub[np.flatnonzero(stalled)].tocoo()
-            done_rows.append(active[np.flatnonzero(stalled)][sc.row])
-            done_cols.append(sc.col)
-            go = np.flatnonzero(~stalled)
-            new, active = new[go], active[go]
-        if not len(active):
-            break
-        cur = new
-    r = np.concatenate(done_rows)
-    c = np.concatenate(done_cols)
-    return sp.csr_matrix((np.ones(len(r)), (r, c)), shape=(n, m))
-
-
-def _in_patch(patch: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """(k,) bool: patch[rows[i], cols[i]] != 0, without sparse fancy indexing."""
-    coo = patch.tocoo()
-    m = patch.shape[1]
-    return np.isin(np.asarray(rows, np.int64) * m + cols, coo.row.astype(np.int64) * m + coo.col)
 
 
 def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
@@ -399,38 +256,3 @@ def corner_uv_errors(uvs: np.ndarray, true_uvs: np.ndarray) -> np.ndarray:
     return np.linalg.norm(a - b, axis=1)
 
 
-def read_obj_uv_mesh(path: str | os.PathLike, max_vertex: int | None = None) -> Mesh:
-    """Read an OBJ with `vt` UVs into a Mesh with uvs (m, 3, 2) per corner.
-
-    Polygons are fan-triangulated like core.mesh.read_mesh. `max_vertex`: keep only the
-    polygons whose vertices are all < max_vertex (and only those vertices), e.g. a region
-    stored first in the file. Faces without UV indices get UV (0, 0).
-    """
-    path = os.fspath(path)
-    verts, uvs, faces, fuv = [], [], [], []
-    with open(path, "r", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
-            if line.startswith("v "):
-                verts.append([float(x) for x in line.split()[1:4]])
-            elif line.startswith("vt "):
-                uvs.append([float(x) for x in line.split()[1:3]])
-            elif line.startswith("f "):
-                toks = [t.split("/") for t in line.split()[1:]]
-                try:
-                    vi = [int(t[0]) for t in toks]
-                    ti = [int(t[1]) if len(t) > 1 and t[1] else 0 for t in toks]
-                except ValueError:
-                    raise MeshError(f"{path}:{lineno}: unreadable face line {line.strip()!r}") from None
-                vi = [i - 1 if i > 0 else len(verts) + i for i in vi]
-                ti = [i - 1 if i > 0 else (len(uvs) + i if i < 0 else -1) for i in ti]
-                if max_vertex is not None and max(vi) >= max_vertex:
-                    continue
-                for j in range(1, len(vi) - 1):
-                    faces.append([vi[0], vi[j], vi[j + 1]])
-                    fuv.append([ti[0], ti[j], ti[j + 1]])
-    v = np.asarray(verts, float).reshape(-1, 3)
-    if max_vertex is not None:
-        v = v[:max_vertex]
-    uv_table = np.vstack([np.asarray(uvs, float).reshape(-1, 2), np.zeros((1, 2))])  # -1 -> (0, 0)
-    corner = uv_table[np.asarray(fuv, np.int64).reshape(-1, 3)]
-    return Mesh(v, np.asarray(faces, np.int64).reshape(-1, 3), name=path, uvs=corner)
