@@ -13,43 +13,71 @@ def _local_patches(face_ref_tri, centroid, radius, tri_centroid, tri_radius, adj
     """Sparse (n_faces, mA) 0/1 patch per target face: source triangles reachable from the
     face's reference triangle through UV-continuous edges, staying within `radius` of the
     face's mapped centroid. A face's patch grows ring by ring until it holds all the face's
-    `needed` triangles (face index, triangle index arrays) or stops growing."""
+    `needed` triangles (face index, triangle index arrays) or stops growing.
+
+    Ring k + 1 is the ring-k patch plus the neighbours (within the ball) of the triangles
+    that joined at ring k (the neighbours of older ones are already in or outside the ball);
+    ring 1 is the reference triangle's neighbours within the ball (it may not hold the
+    reference triangle itself). The result is canonical (sorted indices)."""
     n = len(face_ref_tri)
     m = adjacency.shape[0]
     nf, nt = (np.asarray(x, np.int64) for x in needed)
-    need_key = nf * m + nt
     done_rows, done_cols = [], []
-    active = np.arange(n)
+    active = np.arange(n)  # faces whose patch may still grow; row i of cur / front is face active[i]
+    local = np.full(n, -1, np.int64)
     cur = sp.csr_matrix((np.ones(n), (np.arange(n), face_ref_tri)), shape=(n, m))
+    front = cur  # the triangles that joined each patch at the last ring
+    miss_f, miss_t = nf, nt  # needed pairs not (yet) in their face's patch
     for ring in range(max_rings + 1):
+        local[active] = np.arange(len(active))
+        on = local[miss_f] >= 0
+        miss_f, miss_t = miss_f[on], miss_t[on]
+        # ring 0 and ring 1 test every needed pair (ring 1 may have dropped the reference
+        # triangle); later rings only add triangles, so only the new ones are tested
+        probe = cur if ring <= 1 else front
+        if ring == 1:
+            sel = local[nf] >= 0
+            miss_f, miss_t = nf[sel], nt[sel]
+        pc = probe.tocoo()
+        found = np.isin(local[miss_f] * m + miss_t, pc.row.astype(np.int64) * m + pc.col)
+        miss_f, miss_t = miss_f[~found], miss_t[~found]
+        incomplete = np.zeros(n, bool)
+        if ring < max_rings:
+            incomplete[miss_f] = True
         coo = cur.tocoo()
         g_row = active[coo.row]
-        keys = g_row * m + coo.col
-        sel = np.isin(nf, active)
-        missing = sel & ~np.isin(need_key, keys)
-        incomplete = np.zeros(n, bool)
-        incomplete[nf[missing]] = True
-        if ring == max_rings:
-            incomplete[:] = False
         fin = ~incomplete[g_row]
         done_rows.append(g_row[fin])
         done_cols.append(coo.col[fin])
         keep_local = np.flatnonzero(incomplete[active])
+        local[active] = -1
         if not len(keep_local):
             break
         sub = cur[keep_local]
+        grow_from = sub if ring == 0 else front[keep_local]
         active = active[keep_local]
-        grown = (sub @ adjacency).tocoo()
+        grown = (grow_from @ adjacency).tocoo()
         d = np.linalg.norm(tri_centroid[grown.col] - centroid[active[grown.row]], axis=1) - tri_radius[grown.col]
         ok = d <= radius[active[grown.row]]
         new = sp.csr_matrix((np.ones(int(ok.sum())), (grown.row[ok], grown.col[ok])), shape=(len(active), m))
-        stalled = np.diff(new.indptr) == np.diff(sub.indptr)
+        if ring == 0:
+            front = new
+            stalled = np.diff(new.indptr) == np.diff(sub.indptr)
+        else:
+            new.data[:] = 1.0
+            both = (2.0 * sub + new).tocsr()  # 1: joins now, 2: in the patch, 3: both
+            front = both.copy()
+            front.data = (both.data == 1.0).astype(float)
+            front.eliminate_zeros()
+            both.data[:] = 1.0
+            new = both
+            stalled = np.diff(front.indptr) == 0
         if stalled.any():  # these patches cannot grow: final as they are
             sc = sub[np.flatnonzero(stalled)].tocoo()
             done_rows.append(active[np.flatnonzero(stalled)][sc.row])
             done_cols.append(sc.col)
             go = np.flatnonzero(~stalled)
-            new, active = new[go], active[go]
+            new, front, active = new[go], front[go], active[go]
         if not len(active):
             break
         cur = new
@@ -59,7 +87,14 @@ def _local_patches(face_ref_tri, centroid, radius, tri_centroid, tri_radius, adj
 
 
 def _in_patch(patch: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """(k,) bool: patch[rows[i], cols[i]] != 0, without sparse fancy indexing."""
-    coo = patch.tocoo()
+    """(k,) bool: patch[rows[i], cols[i]] is stored, without sparse fancy indexing: in a
+    canonical CSR matrix, row * n_cols + column of its entries is sorted, so one binary
+    search per query answers."""
+    if not patch.has_canonical_format:
+        patch = patch.copy()
+        patch.sum_duplicates()
     m = patch.shape[1]
-    return np.isin(np.asarray(rows, np.int64) * m + cols, coo.row.astype(np.int64) * m + coo.col)
+    keys = np.repeat(np.arange(patch.shape[0], dtype=np.int64), np.diff(patch.indptr)) * m + patch.indices
+    q = np.asarray(rows, np.int64) * m + np.asarray(cols, np.int64)
+    at = np.minimum(np.searchsorted(keys, q), max(len(keys) - 1, 0))
+    return (keys[at] == q) if len(keys) else np.zeros(len(q), bool)

@@ -33,36 +33,47 @@ def closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: 
     d5 = np.einsum("ij,ij->i", ab, cp)
     d6 = np.einsum("ij,ij->i", ac, cp)
     k = len(p)
+    # the Voronoi region of the closest point, the first of these tests that holds: vertex a,
+    # b, c, edge ab, ac, bc, the face (6); each row's coordinates are computed in its region only
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+    region = np.full(k, 6, np.int8)
+    region[(va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)] = 5
+    region[(vb <= 0) & (d2 >= 0) & (d6 <= 0)] = 4
+    region[(vc <= 0) & (d1 >= 0) & (d3 <= 0)] = 3
+    region[(d6 >= 0) & (d5 <= d6)] = 2
+    region[(d3 >= 0) & (d4 <= d3)] = 1
+    region[(d1 <= 0) & (d2 <= 0)] = 0
     bary = np.zeros((k, 3))
-    done = np.zeros(k, bool)
-
-    def put(mask, w):
-        nonlocal done
-        mask = mask & ~done
-        bary[mask] = w[mask] if w.ndim == 2 else w
-        done |= mask
-
     with np.errstate(divide="ignore", invalid="ignore"):
-        put((d1 <= 0) & (d2 <= 0), np.array([1.0, 0, 0]))
-        put((d3 >= 0) & (d4 <= d3), np.array([0, 1.0, 0]))
-        put((d6 >= 0) & (d5 <= d6), np.array([0, 0, 1.0]))
-        vc = d1 * d4 - d3 * d2
-        v = d1 / (d1 - d3)
-        put((vc <= 0) & (d1 >= 0) & (d3 <= 0), np.column_stack([1 - v, v, np.zeros(k)]))
-        vb = d5 * d2 - d1 * d6
-        w = d2 / (d2 - d6)
-        put((vb <= 0) & (d2 >= 0) & (d6 <= 0), np.column_stack([1 - w, np.zeros(k), w]))
-        va = d3 * d6 - d5 * d4
-        w2 = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        put((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), np.column_stack([np.zeros(k), 1 - w2, w2]))
-        denom = va + vb + vc
-        vv = vb / denom
-        ww = vc / denom
-        put(np.ones(k, bool), np.column_stack([1 - vv - ww, vv, ww]))
+        for r in range(3):
+            bary[region == r, r] = 1.0
+        i = np.flatnonzero(region == 3)
+        v = d1[i] / (d1[i] - d3[i])
+        bary[i, 0], bary[i, 1] = 1 - v, v
+        i = np.flatnonzero(region == 4)
+        w = d2[i] / (d2[i] - d6[i])
+        bary[i, 0], bary[i, 2] = 1 - w, w
+        i = np.flatnonzero(region == 5)
+        w2 = (d4[i] - d3[i]) / ((d4[i] - d3[i]) + (d5[i] - d6[i]))
+        bary[i, 1], bary[i, 2] = 1 - w2, w2
+        i = np.flatnonzero(region == 6)
+        denom = va[i] + vb[i] + vc[i]
+        vv = vb[i] / denom
+        ww = vc[i] / denom
+        bary[i, 0], bary[i, 1], bary[i, 2] = 1 - vv - ww, vv, ww
     bad = ~np.isfinite(bary).all(axis=1)
     bary[bad] = np.array([1.0, 0, 0])  # fully degenerate (zero-length) triangle: its vertex
     pts = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
     return pts, bary
+
+
+def _corners(tv: np.ndarray, ti: np.ndarray):
+    """(a, b, c), each (k, 3): the corners of triangles tv[ti] (tv (m, 3, 3)); one gather
+    (np.take is several times faster than tv[ti, 0], tv[ti, 1], tv[ti, 2] here)."""
+    g = np.take(tv, ti, axis=0)
+    return g[:, 0], g[:, 1], g[:, 2]
 
 
 def _planar_barycentric(p, a, b, c):
@@ -135,7 +146,7 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     best_b = np.zeros((len(pts), 3))
 
     def test(qi, ti):
-        q, bb = closest_points_on_triangles(pts[qi], tv[ti, 0], tv[ti, 1], tv[ti, 2])
+        q, bb = closest_points_on_triangles(pts[qi], *_corners(tv, ti))
         d = np.linalg.norm(q - pts[qi], axis=1)
         first = _first_minimum(qi, d)  # per query, the best of this batch
         qf, df = qi[first], d[first]
@@ -214,7 +225,7 @@ def project_facing(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, 
             test[:, :first] = False
         t = np.flatnonzero(test.ravel())
         qi = t // k
-        q, bary[t] = closest_points_on_triangles(pts[qi], tv[ti[t], 0], tv[ti[t], 1], tv[ti[t], 2])
+        q, bary[t] = closest_points_on_triangles(pts[qi], *_corners(tv, ti[t]))
         d[t] = np.linalg.norm(q - pts[qi], axis=1)
     d = d.reshape(len(pts), k)
     j = d.argmin(axis=1)

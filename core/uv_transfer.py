@@ -44,7 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .chart_patches import _in_patch, _local_patches
-from .surface_points import _planar_barycentric, closest_points_on_triangles, project_to_surface  # noqa: F401 (re-exported)
+from .surface_points import (_corners, _planar_barycentric, closest_points_on_triangles,  # noqa: F401 (re-exported)
+                             project_to_surface)
 from .texture_quality import stretched_faces, triangle_texel_scales  # noqa: F401 (re-exported)
 from .uv_islands import (UV_TOLERANCE, WELD_TOLERANCE, UVTransferError, _position_labels,  # noqa: F401 (re-exported)
                          chart_adjacency, uv_islands)
@@ -221,13 +222,13 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
         np.minimum.at(upper, cand_corner, dc + tri_rad[cand_tri])
         near = dc - tri_rad[cand_tri] <= upper[cand_corner] * (1 + 1e-9) + 1e-12
         cand_corner, cand_tri, p = cand_corner[near], cand_tri[near], p[near]
-        q, cb = closest_points_on_triangles(p, tv[cand_tri, 0], tv[cand_tri, 1], tv[cand_tri, 2])
+        q, cb = closest_points_on_triangles(p, *_corners(tv, cand_tri))
         d = np.linalg.norm(q - p, axis=1)
         order = np.lexsort((d, cand_corner))
         first = order[np.r_[True, cand_corner[order][1:] != cand_corner[order][:-1]]]
         t = cand_tri[first]
         pts = loop_p[idx]
-        ub = _planar_barycentric(pts, tv[t, 0], tv[t, 1], tv[t, 2])
+        ub = _planar_barycentric(pts, *_corners(tv, t))
         far = ~np.isfinite(ub).all(axis=1) | (ub.min(axis=1) < -1.0)
         ub[far] = cb[first][far]
         loop_uv[idx] = np.einsum("nc,ncu->nu", ub, suv[t])
