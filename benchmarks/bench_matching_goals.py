@@ -2,8 +2,8 @@
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_matching_goals.py
         [--goals remeshed unchanged mixamo partial extra operators determined timing]
-        [--sets cat_lion ict12 ...] [--pairs N] [--work DIR] [--cache-dir DIR] [--mixamo-npz FILE]
-        [--json FILE]
+        [--sets cat_lion ict12 ...] [--pairs N] [--shuffle] [--shard I/K] [--work DIR] [--cache-dir DIR]
+        [--mixamo-npz FILE] [--json FILE] [--pair-log FILE]
 
 Goals (../shared/data; a goal whose data is absent is skipped with a line saying so):
 - remeshed: every initial base pair of the independently remeshed sets (evaluation.datasets.
@@ -22,7 +22,11 @@ Goals (../shared/data; a goal whose data is absent is skipped with a line saying
 - timing: `python -m core match` cat/lion wall time in a fresh process (goal < 5 s idle), with
   the time of a fixed numpy workload run just before (ratio = match / reference).
 Runs use certify=False except timing (the CLI's default). Eigenbases can be kept on disk with
---cache-dir (a re-run reuses them).
+--cache-dir (a re-run reuses them). A sweep shares one SpectralCache over its initial pairs, and
+with it the shape differences per base and the rounds' alignments per base pair (core.round_memo,
+bit-identical results), so it costs ~n bases + n^2 first rounds. --shuffle runs the pairs in a
+seeded random order (a sweep stopped early has run a uniform sample), --shard I/K the I-th of K
+interleaved shares (K processes run every pair), --pair-log appends one JSON line per pair.
 
 Measured 2026-12-16 (commit 41db5a6, OMP_NUM_THREADS=1, 2 shared cores at load 5-9 unless said):
 remeshed cat_lion 100/100, cat_lion_turned 100/100, ict12 144/144, ict12_turned 144/144, ict20
@@ -83,18 +87,29 @@ def goal(name: str, measured: str, target: str, met: bool | None, **extra) -> No
     RESULTS[name] = dict(measured=measured, target=target, met=met, **extra)
 
 
+PAIR_LOG = None  # --pair-log: one JSON line per initial pair run (what a killed sweep leaves)
+
+
 def sweep(A: Collection, B: Collection, partner: np.ndarray, pairs, cache: SpectralCache,
           settings: MethodSettings | None = None, label: str = "", match=match_collections) -> dict:
     """match (match_collections) from each initial pair; share of pairs all right, mean
-    accuracy, failures."""
+    accuracy, failures. The cache is shared by every pair (eigenbases, shape differences
+    and the rounds' alignments, core.round_memo: a sweep costs ~n bases + n^2 rounds)."""
     settings = settings or MethodSettings()
     accs, fails, weights = [], [], []
     t0 = time.perf_counter()
     for base in pairs:
+        t1 = time.perf_counter()
         r = match(A, B, settings, cache=cache, initial_base=base, certify=False)
         acc = float(np.mean([partner[a] == b for a, b in r.matches]))
         accs.append(acc)
         weights.append(r.inner_product_weights or {r.inner_product: 1.0})
+        if PAIR_LOG:
+            with open(PAIR_LOG, "a") as f:
+                f.write(json.dumps({"set": label, "initial": [int(x) for x in base], "accuracy": acc,
+                                    "alignment_error": float(r.alignment_error),
+                                    "base_history": [[int(a), int(b)] for a, b in r.base_history],
+                                    "weights": r.inner_product_weights, "seconds": time.perf_counter() - t1}) + "\n")
         if acc < 1:
             fails.append((list(base), acc))
             print(f"  {label} initial {base}: {acc:.3f}, wrong {[(a, b) for a, b in r.matches if partner[a] != b]}",
@@ -106,7 +121,16 @@ def sweep(A: Collection, B: Collection, partner: np.ndarray, pairs, cache: Spect
 
 
 def _pairs(n: int, args) -> list[tuple[int, int]]:
-    return seeded_pairs(n, n, np.arange(n), args.pairs, args.seed)
+    """The initial pairs of an n x n set: all (or --pairs' seeded sample); --shuffle: in a
+    seeded random order (so a sweep stopped early has run a uniform sample); --shard i/k:
+    the i-th of k interleaved shares of that list (k processes together run every pair)."""
+    pairs = seeded_pairs(n, n, np.arange(n), args.pairs, args.seed)
+    if args.shuffle:
+        pairs = [pairs[i] for i in np.random.default_rng([args.seed, n]).permutation(len(pairs))]
+    if args.shard:
+        i, k = (int(x) for x in args.shard.split("/"))
+        pairs = pairs[i::k]
+    return pairs
 
 
 def _report_sweep(name: str, s: dict) -> None:
@@ -292,6 +316,9 @@ def main() -> int:
     ap.add_argument("--pairs", type=int, default=None, help="seeded sample of initial pairs per set (default all)")
     ap.add_argument("--operator-pairs", type=int, default=10, help="initial pairs per set for --goals operators")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--shuffle", action="store_true", help="initial pairs in a seeded random order")
+    ap.add_argument("--shard", default=None, metavar="I/K", help="only the I-th of K interleaved shares of the pairs")
+    ap.add_argument("--pair-log", default=None, help="append one JSON line per initial pair run here")
     ap.add_argument("--work", default=str(Path(tempfile.gettempdir()) / "shapecoll_remeshed"),
                     help="where the remeshed sets are made and kept")
     ap.add_argument("--cache-dir", default=None, help="keep eigenbases on disk here")
@@ -300,6 +327,8 @@ def main() -> int:
     ap.add_argument("--timing-runs", type=int, default=3)
     ap.add_argument("--json", default=None, help="write every measured goal here")
     args = ap.parse_args()
+    global PAIR_LOG
+    PAIR_LOG = args.pair_log
     print(f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')} load average {os.getloadavg()[0]:.2f}; "
           f"pairs {'all' if args.pairs is None else args.pairs}", flush=True)
     for g in args.goals:

@@ -87,12 +87,14 @@ def result_for(P: np.ndarray, Q: np.ndarray, assignment: np.ndarray, R: np.ndarr
 
 def align_embeddings(diffs_small: ShapeDifferences, diffs_large: ShapeDifferences, inner_product: str,
                      beta: float, certify: bool = True, nulls: NullCache | None = None,
-                     bases: tuple[int, int] | None = None) -> Alignment:
+                     bases: tuple[int, int] | None = None, embeddings: tuple | None = None) -> Alignment:
     """Embed both collections with `inner_product` differences and align them (module
     docstring). bases: (base shape of the smaller, of the larger collection) for the
-    base-anchored start of different sizes. certify: the SDP certificate (equal sizes)."""
-    Ds, cs, es = embedding(diffs_small, inner_product)
-    Dl, cl, el = embedding(diffs_large, inner_product)
+    base-anchored start of different sizes. certify: the SDP certificate (equal sizes).
+    embeddings: (smaller's, larger's) embedding(diffs, inner_product) when known already
+    (core.round_memo)."""
+    (Ds, cs, es), (Dl, cl, el) = embeddings or (embedding(diffs_small, inner_product),
+                                                embedding(diffs_large, inner_product))
     n1, n2 = Ds.shape[0], Dl.shape[0]
     if n1 == n2:
         d = common_dimension(es, el, beta, MAX_DIMENSION)

@@ -52,6 +52,7 @@ from .joint_procrustes import joint_match
 from .laplacian import SpectralCache, mesh_key
 from .procrustes import normalized_error, procrustes_match
 from .progress import report
+from .round_memo import memo_of
 from .selection import NullCache, SelectionScore, gated
 from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, shape_differences
@@ -189,11 +190,15 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     cache.operators(A.shapes + B.shapes, progress)  # every shape's Laplacian, built together (in parallel)
     timings["shape_differences"] += time.perf_counter() - t0  # auto_kinds builds shape 0's Laplacians
     diff_cache = cache.differences  # reused across calls with the same cache
-    nulls = NullCache(settings.seed)
+    memo = memo_of(cache)  # per-base-pair work kept across calls with the same cache (core.round_memo)
+    nulls = NullCache(settings.seed, memo.values)
     col_keys = (collection_key(A), collection_key(B))
 
+    def diff_key(which: int, b: int) -> tuple:
+        return (col_keys[which], b, int(settings.k1), settings.k2)
+
     def diffs(which: int, b: int) -> ShapeDifferences:
-        key = (col_keys[which], b, int(settings.k1), settings.k2)
+        key = diff_key(which, b)
         col = A if which == 0 else B
         if key not in diff_cache:
             t0 = time.perf_counter()
@@ -217,11 +222,13 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         da, db = diffs(0, base[0]), diffs(1, base[1])
         small, large = (db, da) if swap else (da, db)
         bases = (base[1], base[0]) if swap else base  # (smaller's base, larger's base)
+        keys = (diff_key(1, base[1]), diff_key(0, base[0])) if swap else (diff_key(0, base[0]), diff_key(1, base[1]))
         t0 = time.perf_counter()
         als = {}
         for kind in kinds:
             report(progress, "alignment", it / (MAX_BASE_ITERATIONS + MAX_PROBES))
-            als[kind] = align_embeddings(small, large, kind, settings.beta, certify=False, nulls=nulls, bases=bases)
+            # align_embeddings(small, large, kind, beta, certify=False, nulls=nulls, bases=bases), memoized
+            als[kind] = memo.align(*keys, small, large, kind, settings.beta, nulls, bases)
         chosen = combine_alignments(als, nulls) if len(kinds) > 1 else als[kinds[0]]
         timings["alignment"] += time.perf_counter() - t0
         rounds.append((base, chosen, als))

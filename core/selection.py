@@ -124,19 +124,30 @@ def shuffled_null_error(P: np.ndarray, Q: np.ndarray, draws: int = NULL_DRAWS, s
 
 class NullCache:
     """null_error per (operator, d, n1, n2), computed the first time it is asked for (seeded
-    with `seed` and the key, so a run is reproducible)."""
+    with `seed` and the key, so a run is reproducible). shared: a dict kept across runs
+    (core.round_memo) where each computed null is also kept by the content of its (P, Q)
+    and its seed; a run still takes its null from the first (P, Q) it asks with."""
 
-    def __init__(self, seed: int = 0):
+    def __init__(self, seed: int = 0, shared: dict | None = None):
         self.seed = int(seed)
         self._values: dict = {}
+        self._shared = {} if shared is None else shared
+
+    def _pure(self, fn, P: np.ndarray, Q: np.ndarray, seed: int) -> float:
+        """fn(P, Q, seed=seed), from `shared` when computed before on the same content."""
+        key = (fn.__name__, P.shape, Q.shape, np.ascontiguousarray(P, float).tobytes(),
+               np.ascontiguousarray(Q, float).tobytes(), int(seed))
+        if key not in self._shared:
+            self._shared[key] = fn(P, Q, seed=seed)
+        return self._shared[key]
 
     def get(self, kind: str, P: np.ndarray, Q: np.ndarray) -> float:
         d, n1 = P.shape
         n2 = Q.shape[1]
         key = (kind, d, n1, n2)
         if key not in self._values:
-            self._values[key] = null_error(P, Q, seed=int(np.random.SeedSequence([self.seed, d, n1, n2])
-                                                          .generate_state(1)[0]))
+            self._values[key] = self._pure(null_error, P, Q, int(np.random.SeedSequence([self.seed, d, n1, n2])
+                                                                 .generate_state(1)[0]))
         return self._values[key]
 
     def shuffled(self, kind: str, P: np.ndarray, Q: np.ndarray) -> float:
@@ -145,8 +156,8 @@ class NullCache:
         n2 = Q.shape[1]
         key = ("shuffled", kind, np.ascontiguousarray(P, float).tobytes(), np.ascontiguousarray(Q, float).tobytes())
         if key not in self._values:
-            self._values[key] = shuffled_null_error(P, Q, seed=int(np.random.SeedSequence([self.seed, d, n1, n2, 1])
-                                                                   .generate_state(1)[0]))
+            self._values[key] = self._pure(shuffled_null_error, P, Q,
+                                           int(np.random.SeedSequence([self.seed, d, n1, n2, 1]).generate_state(1)[0]))
         return self._values[key]
 
 
