@@ -125,7 +125,8 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     search among. A first pass over the `n_candidates` triangles with the nearest centroids
     gives an upper bound d0 of the distance; then every triangle that can be closer (its
     centroid within d0 + its circumradius-like radius, found with a KD-tree ball query, and
-    the few oversized triangles always) is tested exactly. Returns (triangles (k,) into
+    the few oversized triangles always) is tested exactly, unless its bounding box is
+    already farther than the bound. Returns (triangles (k,) into
     `faces`, barycentric (k, 3), distances (k,)).
     """
     v, f, pts, ids = _query_arrays(vertices, faces, points, face_subset, "project_to_surface")
@@ -134,6 +135,15 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     tv = v[f[ids]]
     cen = tv.mean(axis=1)
     rad = np.linalg.norm(tv - cen[:, None], axis=2).max(axis=1)
+    lo, hi = tv.min(axis=1), tv.max(axis=1)
+    # a pair whose bounding-box distance exceeds the bound by more than rounding can be
+    # (is farther than the best so far) is not tested: it could not change the answer
+    slack = 1e-12 * max(float(np.abs(tv).max()), float(np.abs(pts).max()), 1e-300)
+
+    def near(qi, ti):
+        p = pts[qi]
+        return np.linalg.norm(p - np.clip(p, lo[ti], hi[ti]), axis=1) <= best_d[qi] * (1 + 1e-9) + slack
+
     tree = cKDTree(cen)
     kc = min(n_candidates, len(ids))
     dk, cand = tree.query(pts, k=kc)
@@ -155,7 +165,14 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
         best_t[qf[better]] = ti[first][better]
         best_b[qf[better]] = bb[first][better]
 
-    test(np.repeat(np.arange(len(pts)), kc), cand.ravel())
+    # the nearest-centroid candidate first, then the others that can beat it (kept in their
+    # order: of equal distances the nearer centroid's triangle is kept, as when all are tested)
+    test(np.arange(len(pts)), cand[:, 0])
+    if kc > 1:
+        qi = np.repeat(np.arange(len(pts)), kc - 1)
+        ti = cand[:, 1:].ravel()
+        keep = near(qi, ti)
+        test(qi[keep], ti[keep])
     # exact pass: triangles that could still be closer than the bound. Triangles are grouped
     # by size (radius classes a factor 2 apart), each class with its own KD-tree, so a ball
     # query of radius d0 + (largest radius in the class) stays small.
@@ -172,6 +189,13 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
             if not len(q_c):
                 continue
             sub_tree = tree if len(members) == len(ids) else cKDTree(cen[members])
+            # queries with no centroid of the class in their ball are left out (one cheap
+            # nearest-neighbour query with an upper bound)
+            reach = (best_d[q_c] + r_c) * (1 + 1e-9) + slack
+            dn, _ = sub_tree.query(pts[q_c], k=1, distance_upper_bound=float(reach.max()))
+            q_c = q_c[dn <= reach]
+            if not len(q_c):
+                continue
             lists = sub_tree.query_ball_point(pts[q_c], best_d[q_c] + r_c, return_sorted=False)
             lens = np.fromiter((len(x) for x in lists), np.int64, len(lists))
             if not lens.sum():
@@ -179,6 +203,7 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
             qi = np.repeat(q_c, lens)
             ti = members[np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(lens.sum()))]
             keep = np.linalg.norm(cen[ti] - pts[qi], axis=1) - rad[ti] <= best_d[qi]
+            keep[keep] = near(qi[keep], ti[keep])
             if keep.any():
                 test(qi[keep], ti[keep])
     return ids[best_t], best_b, best_d

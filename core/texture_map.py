@@ -193,14 +193,16 @@ def hidden_triangles(source_vertices, source_faces, source_uvs, source_islands=N
 
 
 def texture_map(source_vertices, source_faces, target_vertices, target_faces, triangles, barycentric,
-                smoothing: float = SMOOTHING, source_uvs=None, source_islands=None) -> TextureMap:
+                smoothing: float = SMOOTHING, source_uvs=None, source_islands=None, hidden=None) -> TextureMap:
     """The map to carry a texture through (module doc).
 
     source_vertices (n_A, 3), source_faces (m_A, 3): the source in the map's pose;
     target_vertices (n_B, 3), target_faces (m_B, 3): the target in the map's pose (vertices
     split at seams are welded here); triangles (n_B,), barycentric (n_B, 3): the dense map;
     source_uvs (m_A, 3, 2), source_islands (m_A,): the source's corner UVs and their islands
-    (optional: with them, triangles that carry no texture are left out, hidden_triangles).
+    (optional: with them, triangles that carry no texture are left out, hidden_triangles);
+    hidden (m_A,) bool: hidden_triangles(source_vertices, source_faces, source_uvs,
+    source_islands) when the caller has it already (then source_uvs are not read).
     """
     import robust_laplacian
 
@@ -220,9 +222,12 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     s_lab = _weld(sv)
     s_piece = _pieces(int(s_lab.max()) + 1, s_lab[sf])[s_lab]
     tri_piece = s_piece[sf[:, 0]]
-    hidden = np.zeros(len(sf), bool)
-    if source_uvs is not None:
+    if hidden is not None:
+        hidden = np.asarray(hidden, bool).ravel()
+    elif source_uvs is not None:
         hidden = hidden_triangles(sv, sf, source_uvs, source_islands, pieces=tri_piece)
+    else:
+        hidden = np.zeros(len(sf), bool)
     folded0 = _folded(P, tf, sv, sf, tri, t_area)
     before = float(folded0.sum() / max(int((t_area > 0).sum()), 1))
     on_itself = len(tv) and np.abs(P - tv).max() <= 1e-9 * float(np.linalg.norm(tv.max(0) - tv.min(0)))

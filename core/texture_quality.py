@@ -96,7 +96,8 @@ def _median_l2(l2, a3, ok) -> tuple[float, float]:
 
 
 def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, source_faces, source_corner_uvs,
-                    reference_triangles, *, source_islands=None, collapse_ratio: float = COLLAPSE_RATIO) -> dict:
+                    reference_triangles, *, source_islands=None, collapse_ratio: float = COLLAPSE_RATIO,
+                    hidden=None) -> dict:
     """Collapsed / flipped / stretched shares and UV stretch of UVs carried onto a target.
 
     target_vertices (n_B, 3), target_faces (m_B, 3), corner_uvs (m_B, 3, 2): the target and
@@ -104,7 +105,9 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
     (m_A, 3, 2): the source and its own UVs; reference_triangles (m_B,): the source triangle
     each target triangle reads its UVs from (TransferResult.face_triangles, per target
     polygon, taken at each triangle's polygon). source_islands: (m_A,) core.uv_transfer.
-    uv_islands (computed when None). Shares are of the target triangles with 3-D area.
+    uv_islands (computed when None); hidden: (m_A,) core.texture_map.hidden_triangles of the
+    source with those islands (computed when None). Shares are of the target triangles with
+    3-D area.
 
     Stretch is measured two ways. "stretch_median" / "stretch_l2": core.metrics.uv_stretch
     (one scale for the whole atlas). "island_stretch_median" / "island_stretch_l2": each
@@ -150,6 +153,7 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
     med, l2n = _median_l2(l2, a3, has & ~collapsed)
     s_col, s_l2, s_a3 = _island_stretch(sv, sf, suv, dens[isl], 1.0, collapse_ratio)
     s_med, s_l2n = _median_l2(s_l2, s_a3, (s_a3 > 0) & ~s_col)
+    hid = hidden_triangles(sv, sf, suv, isl) if hidden is None else np.asarray(hidden, bool).ravel()
     st = uv_stretch(v, f, uv, collapse_ratio)
     ss = uv_stretch(sv, sf, suv, collapse_ratio)
     tot = max(float(a3[has].sum()), 1e-300)
@@ -159,7 +163,7 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
             "stretch_median": st["median"], "stretch_l2": st["l2"],
             "source_island_stretch_median": s_med, "source_island_stretch_l2": s_l2n,
             "source_stretch_median": ss["median"], "source_stretch_l2": ss["l2"], "n_triangles": int(has.sum()),
-            "hidden": float((has & hidden_triangles(sv, sf, suv, isl)[ref]).sum() / n)}
+            "hidden": float((has & hid[ref]).sum() / n)}
 
 
 def triangle_texel_scales(vertices: np.ndarray, faces: np.ndarray, corner_uvs: np.ndarray) -> np.ndarray:

@@ -8,6 +8,9 @@ vertex when `vertices` are given (glTF import splits vertices at UV seams).
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
@@ -23,16 +26,47 @@ class UVTransferError(ShapeCollError):
     """UV transfer inputs are inconsistent (shapes, indices, missing UVs)."""
 
 
+_LABELS: OrderedDict = OrderedDict()  # the last few _position_labels answers, by content digest
+_LABELS_KEPT = 4
+
+
 def _position_labels(vertices: np.ndarray, tolerance: float = WELD_TOLERANCE) -> np.ndarray:
-    """(n,) label per vertex; vertices at the same position (within tolerance * diag) share one."""
-    v = np.asarray(vertices, float)
+    """(n,) label per vertex; vertices at the same position (within tolerance * diag) share one.
+
+    One UV write-back welds the same source several times (islands, hidden triangles, texture
+    map, chart adjacency, quality): the last few answers are kept, keyed by a digest of the
+    positions' bytes, and handed out as copies."""
+    v = np.ascontiguousarray(vertices, float)
+    key = (v.shape, float(tolerance), hashlib.blake2b(v.tobytes(), digest_size=16).digest())
+    if key in _LABELS:
+        _LABELS.move_to_end(key)
+        return _LABELS[key].copy()
     diag = float(np.linalg.norm(v.max(0) - v.min(0))) or 1.0
     pairs = cKDTree(v).query_pairs(tolerance * diag, output_type="ndarray")
     n = len(v)
     if not len(pairs):
-        return np.arange(n)
-    g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return csgraph.connected_components(g, directed=False)[1]
+        lab = np.arange(n)
+    else:
+        g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        lab = csgraph.connected_components(g, directed=False)[1]
+    _LABELS[key] = lab.copy()
+    while len(_LABELS) > _LABELS_KEPT:
+        _LABELS.popitem(last=False)
+    return lab
+
+
+def _row_ids(keys: np.ndarray) -> np.ndarray:
+    """(k,) int64 id per row of keys (k, c) int64: equal rows get equal ids, 0..n_distinct-1
+    in lexicographic order (np.unique(axis=0)'s partition, by one lexsort)."""
+    k = len(keys)
+    order = np.lexsort(keys.T[::-1])
+    s = keys[order]
+    new = np.ones(k, bool)
+    if k > 1:
+        np.any(s[1:] != s[:-1], axis=1, out=new[1:])
+    ids = np.empty(k, np.int64)
+    ids[order] = np.cumsum(new) - 1
+    return ids
 
 
 def uv_islands(faces: np.ndarray, corner_uvs: np.ndarray, vertices: np.ndarray | None = None,
@@ -54,8 +88,7 @@ def uv_islands(faces: np.ndarray, corner_uvs: np.ndarray, vertices: np.ndarray |
         vid = _position_labels(vertices)[vid]
     q = np.floor(uv.reshape(-1, 2) / tolerance + 0.5).astype(np.int64)
     keys = np.column_stack([vid, q])
-    _, corner_node = np.unique(keys, axis=0, return_inverse=True)
-    corner_node = corner_node.ravel()
+    corner_node = _row_ids(keys)
     n_nodes = int(corner_node.max()) + 1
     face_of_corner = np.repeat(np.arange(m), 3)
     # bipartite graph faces <-> (vertex, uv) nodes; components = islands
@@ -91,11 +124,11 @@ def chart_adjacency(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
         qhi = np.where(swap[:, None], qa, qb)
         rows.append(np.column_stack([lo, hi, qlo, qhi]))
     keys = np.vstack(rows)  # (3m, 6), edge e of triangle t at row e*m + t
-    _, key_id = np.unique(keys, axis=0, return_inverse=True)
-    key_id = key_id.ravel()
+    key_id = _row_ids(keys)
     m = len(f)
     tri_of_row = np.tile(np.arange(m), 3)
     inc = sp.csr_matrix((np.ones(3 * m), (tri_of_row, key_id)), shape=(m, int(key_id.max()) + 1))
     adj = (inc @ inc.T).tocsr()
     adj.data[:] = 1.0
+    adj.sort_indices()
     return adj

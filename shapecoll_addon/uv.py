@@ -79,16 +79,17 @@ def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name
     t_pos = np.asarray(sb.positions[min(max(t_shape, 0), sb.n_shapes - 1)], float)
     tm = hidden = None
     islands = uv_islands(sa.faces, suv, pos)
+    textureless = hidden_triangles(pos, sa.faces, suv, islands)  # computed once: texture map, transfer, quality
     if smooth_map:
-        hidden = hidden_triangles(pos, sa.faces, suv, islands)
-        tm = texture_map(pos, sa.faces, t_pos, sb.faces, tri, bary, source_uvs=suv, source_islands=islands)
+        tm = texture_map(pos, sa.faces, t_pos, sb.faces, tri, bary, source_uvs=suv, source_islands=islands,
+                         hidden=textureless)
         tri, bary = tm.triangles, tm.barycentric
-        if not tm.smoothed:  # the dense map as given (an exact map reads the specks it lands on)
-            hidden = None
+        if tm.smoothed:  # else the dense map as given (an exact map reads the specks it lands on)
+            hidden = textureless
     res = transfer_corner_uvs(sa.faces, suv, tri, bary, target_loop_vertices=loops, target_loop_starts=starts,
                               source_vertices=pos, source_islands=islands, hidden=hidden)
     quality = texture_quality(t_pos, sb.faces, res.loop_uvs[sb.tri_loops], pos, sa.faces, suv,
-                              res.face_triangles[sb.tri_polygon], source_islands=islands)
+                              res.face_triangles[sb.tri_polygon], source_islands=islands, hidden=textureless)
     mats, tri_mat = _source_materials(sa, src_parts) if (assign_material or bake) else ([], None)
     face_mat = None
     if tri_mat is not None:
