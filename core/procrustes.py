@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from .batch_refine import refine_starts
+
 
 @dataclass
 class ProcrustesResult:
@@ -155,11 +157,8 @@ def multistart_procrustes(P: np.ndarray, Q: np.ndarray, extra_starts=(), allowed
     # flipping an axis on which P is all zero (a padded, Stiefel-like P) changes nothing
     flips = sign_flip_starts(d, axes=np.abs(P).max(axis=1) > 0)
     starts = list(flips) + [signature_assignment(P, Q)] + random_rotations(d, n_random, seed)
-    for s in starts + list(extra_starts):
-        if s.ndim == 2:
-            res = refine(P, Q, R=s, allowed=allowed)
-        else:
-            res = refine(P, Q, assignment=s, allowed=allowed)
+    # every start refined at once (core.batch_refine: refine's results, bit for bit)
+    for res in refine_starts(P, Q, starts + [np.asarray(s) for s in extra_starts], allowed=allowed):
         if res is not None and (best is None or res[0] < best[0] - 1e-12):
             best = res
     return best

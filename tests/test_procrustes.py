@@ -135,3 +135,32 @@ def test_cvxpy_imported_without_scipy_signal_and_stats_still_solves():
     np.testing.assert_allclose(res["conv"], [1.0, 1.0, -2.0], atol=1e-12)
     np.testing.assert_allclose(res["conv2"], [1.0, 1.0, -2.0], atol=1e-12)
     assert res["real"]
+
+
+def test_refine_starts_is_refine_bit_for_bit():
+    """core.batch_refine.refine_starts gives every start exactly refine's (objective, R,
+    assignment), for d = 1..10, equal and unequal sizes, with and without allowed pairs."""
+    from core.batch_refine import refine_starts
+    from core.procrustes import random_rotations, refine, sign_flip_starts, signature_assignment
+
+    rng = np.random.default_rng(1)
+    compared = 0
+    for case in range(60):
+        d, n1 = int(rng.integers(1, 11)), int(rng.integers(2, 16))
+        n2 = n1 + int(rng.integers(0, 4)) * (case % 2)
+        P = rng.normal(size=(d, n1)) * rng.uniform(0.1, 3, size=(d, 1))
+        Q = rng.normal(size=(d, n2))
+        if case % 3 == 0:
+            Q[:, :n1] = random_orthogonal(d, rng) @ P + 0.05 * rng.normal(size=(d, n1))
+        allowed = None
+        if case % 7 == 0:
+            allowed = rng.random((n1, n2)) < 0.7
+            allowed[np.arange(n1), np.arange(n1)] = True
+        starts = (sign_flip_starts(d, limit=16) + [signature_assignment(P, Q)] + random_rotations(d, 6, case)
+                  + [rng.permutation(n2)[:n1]])
+        new = refine_starts(P, Q, starts, allowed=allowed)
+        for s, got in zip(starts, new):
+            want = refine(P, Q, R=s, allowed=allowed) if s.ndim == 2 else refine(P, Q, assignment=s, allowed=allowed)
+            assert got[0] == want[0] and np.array_equal(got[1], want[1]) and np.array_equal(got[2], want[2])
+            compared += 1
+    assert compared > 1000
