@@ -56,21 +56,24 @@ def _local_patches(face_ref_tri, centroid, radius, tri_centroid, tri_radius, adj
         sub = cur[keep_local]
         grow_from = sub if ring == 0 else front[keep_local]
         active = active[keep_local]
-        grown = (grow_from @ adjacency).tocoo()
-        d = np.linalg.norm(tri_centroid[grown.col] - centroid[active[grown.row]], axis=1) - tri_radius[grown.col]
-        ok = d <= radius[active[grown.row]]
-        new = sp.csr_matrix((np.ones(int(ok.sum())), (grown.row[ok], grown.col[ok])), shape=(len(active), m))
+        grown = (grow_from @ adjacency).tocsr()
+        if ring == 0:
+            cand = grown.tocoo()
+        else:  # only the neighbours not in the patch yet are tested against the ball
+            grown.data[:] = 1.0
+            both = (2.0 * sub + grown).tocoo()  # 1: a neighbour outside the patch, 2 or 3: in it
+            out = both.data == 1.0
+            cand = sp.coo_matrix((both.data[out], (both.row[out], both.col[out])), shape=both.shape)
+        d = np.linalg.norm(tri_centroid[cand.col] - centroid[active[cand.row]], axis=1) - tri_radius[cand.col]
+        ok = d <= radius[active[cand.row]]
+        new = sp.csr_matrix((np.ones(int(ok.sum())), (cand.row[ok], cand.col[ok])), shape=(len(active), m))
         if ring == 0:
             front = new
             stalled = np.diff(new.indptr) == np.diff(sub.indptr)
         else:
+            front = new
+            new = (sub + front).tocsr()  # disjoint: the patch and the triangles that join it
             new.data[:] = 1.0
-            both = (2.0 * sub + new).tocsr()  # 1: joins now, 2: in the patch, 3: both
-            front = both.copy()
-            front.data = (both.data == 1.0).astype(float)
-            front.eliminate_zeros()
-            both.data[:] = 1.0
-            new = both
             stalled = np.diff(front.indptr) == 0
         if stalled.any():  # these patches cannot grow: final as they are
             sc = sub[np.flatnonzero(stalled)].tocoo()
