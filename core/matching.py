@@ -56,6 +56,7 @@ from .round_memo import memo_of
 from .selection import NullCache, SelectionScore, gated
 from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, shape_differences
+from .solver_import import prefetch as prefetch_solver
 
 MAX_BASE_ITERATIONS = 6
 MAX_PROBES = 2  # when re-selection stalls, probes of the next-closest matched pair
@@ -201,16 +202,24 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         key = diff_key(which, b)
         col = A if which == 0 else B
         if key not in diff_cache:
-            t0 = time.perf_counter()
             diff_cache[key] = shape_differences(col, b, settings, cache, progress)
-            timings["shape_differences"] += time.perf_counter() - t0
         d = diff_cache[key]
         if "extrinsic" in kinds and d.extrinsic is None:
-            t0 = time.perf_counter()
             d.extrinsic = extrinsic_differences(col, b, settings, cache, progress)
-            timings["shape_differences"] += time.perf_counter() - t0
         return d
 
+    def both_diffs(base: tuple[int, int]) -> tuple[ShapeDifferences, ShapeDifferences]:
+        """diffs of A and of B under the base pair, B's on a worker thread (_side_by_side)."""
+        t0 = time.perf_counter()
+        if col_keys[0] == col_keys[1] and base[0] == base[1]:  # one and the same computation
+            out = diffs(0, base[0]), diffs(1, base[1])
+        else:
+            out = _side_by_side(lambda: diffs(0, base[0]), lambda: diffs(1, base[1]))
+        timings["shape_differences"] += time.perf_counter() - t0
+        return out
+
+    if certify:  # the certificate's cvxpy imported on a thread meanwhile (core.solver_import)
+        prefetch_solver()
     rounds = []  # (base, chosen Alignment, {kind: Alignment})
     history = []
     probing, probes = False, 0
@@ -219,7 +228,7 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         t0 = time.perf_counter()
         cache.bases([A.shapes[base[0]], B.shapes[base[1]]], int(settings.k1))  # both base shapes at once
         timings["shape_differences"] += time.perf_counter() - t0
-        da, db = diffs(0, base[0]), diffs(1, base[1])
+        da, db = both_diffs(base)
         small, large = (db, da) if swap else (da, db)
         bases = (base[1], base[0]) if swap else base  # (smaller's base, larger's base)
         keys = (diff_key(1, base[1]), diff_key(0, base[0])) if swap else (diff_key(0, base[0]), diff_key(1, base[1]))
@@ -285,7 +294,7 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     sdp = res.sdp_status
     if "; then" in sdp or "no bound" in sdp:  # the certificate's first form did not converge
         notes.append(f"certificate (PM-SDP): {sdp}")
-    da, db = diffs(0, final_base[0]), diffs(1, final_base[1])
+    da, db = diffs(0, final_base[0]), diffs(1, final_base[1])  # computed in its round already
     timings["total"] = sum(v for k, v in timings.items())
     # the parts of "shape_differences" spent building Laplacians and eigenbases (not in "total")
     timings["laplacians"] = cache.stats["laplacian_s"] - stats0["laplacian_s"]
@@ -300,6 +309,19 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         selection_scores={k: al.selection_score() for k, al in als.items()}, determined=determined, notes=notes,
         inner_product_weights=dict(chosen.weights),
     )
+
+
+def _side_by_side(first, second):
+    """(first(), second()), second on a worker thread while first runs here: the shape
+    differences of the two collections are independent, and numpy / scipy release the GIL in
+    their products (the same arrays as computed one after the other). An exception of
+    either (a cancel raised by progress) is raised here once both have ended."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="shapecoll-differences") as pool:
+        later = pool.submit(second)
+        out = first()
+        return out, later.result()
 
 
 def _certify(chosen: Alignment) -> None:

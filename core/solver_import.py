@@ -55,9 +55,14 @@ def cvxpy():
     return cp
 
 
-def prefetch() -> threading.Thread:
-    """Start cvxpy() on a daemon thread and return it (a run that will certify overlaps the
-    import with its reading and Laplacians; a later cvxpy() waits for it on the lock)."""
+def prefetch() -> threading.Thread | None:
+    """Start cvxpy() on a daemon thread and return it (a matching that will certify overlaps
+    the import with its eigenbases; a later cvxpy() waits for it on the lock); None when cvxpy
+    is imported already."""
+    mod = sys.modules.get("cvxpy")
+    if mod is not None and getattr(mod, "Problem", None) is not None:
+        return None
+
     def load():
         try:
             cvxpy()
