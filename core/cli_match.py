@@ -27,7 +27,8 @@ from .cli_common import add_method_flags, method_settings, write_results
 from .collection import check_basis_size, read_collection
 from .errors import ShapeCollError
 from .laplacian import SpectralCache
-from .proxy import match_with_proxies
+from .operator_pool import DirectoryPrefetch
+from .proxy import PROXY_ABOVE, match_with_proxies
 from .outputs import check_output_dir
 from .pipeline import captured_warnings, run_pipeline
 from .progress import StderrProgress
@@ -58,13 +59,32 @@ def run(args) -> int:
         for flag, value in (("--refine", args.refine), ("--pairs", args.pairs), ("--p2p", args.p2p)):
             if value is not None:
                 raise ShapeCollError(f"{flag} {value}: needs --correspond (it sets how the dense map is made)")
-    A = read_collection(args.a_dir, args.maps_a)
-    B = read_collection(args.b_dir, args.maps_b)
-    check_basis_size(A.shapes + B.shapes, settings.k1)
-    t_read = time.perf_counter() - t0
+    # B's files are read and their Laplacians built in a worker process while A is read here
+    # (collections matched as they are; above PROXY_ABOVE vertices the proxies' operators are
+    # built instead, so there it reads B only)
+    prefetch = DirectoryPrefetch.start(args.b_dir, settings.laplacian, PROXY_ABOVE)
     cache = SpectralCache(settings.laplacian)
-    progress = StderrProgress()
     try:
+        A = read_collection(args.a_dir, args.maps_a)
+        B = read_collection(args.b_dir, args.maps_b, arrays=prefetch.meshes() if prefetch is not None else None)
+        check_basis_size(A.shapes + B.shapes, settings.k1)
+    except BaseException:
+        if prefetch is not None:
+            prefetch.cancel()
+        raise
+    t_read = time.perf_counter() - t0
+    progress = StderrProgress()
+    t_ops = 0.0
+    try:
+        if prefetch is not None:
+            t1 = time.perf_counter()
+            try:
+                if A.shapes[0].n_vertices <= PROXY_ABOVE:  # A's full operators are the matching's (no proxy)
+                    cache.operators(A.shapes, progress)
+                prefetch.into(cache, B.shapes)
+            finally:
+                prefetch.cancel()  # (done already by into, unless A's operators failed)
+            t_ops = time.perf_counter() - t1
         with captured_warnings() as caught:
             if args.correspond:
                 res = run_pipeline(A, B, settings, cache=cache, progress=progress, pairs=args.pairs or "base",
@@ -79,6 +99,8 @@ def run(args) -> int:
         print(f"shapecoll: warning: {match.notes[0]}", file=sys.stderr)
     payload = match.to_json()
     payload["timings_s"]["read"] = round(t_read, 4)
+    for key in ("shape_differences", "laplacians", "total"):  # the operators built before the matching
+        payload["timings_s"][key] = round(payload["timings_s"].get(key, 0.0) + t_ops, 4)
     payload["files_a"] = [os.path.basename(s.name) for s in A.shapes]
     payload["files_b"] = [os.path.basename(s.name) for s in B.shapes]
     maps = []

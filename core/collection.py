@@ -159,17 +159,31 @@ def validate_collection(col: Collection) -> None:
         col.intra_maps[i] = m.astype(np.int64)
 
 
-def read_collection(directory: str | os.PathLike, maps_dir: str | os.PathLike | None = None) -> Collection:
+def mesh_files(directory: str | os.PathLike) -> list[str]:
+    """The paths of `directory`'s mesh files (MESH_EXTENSIONS), sorted by file name: the
+    shapes of read_collection, in its order."""
+    directory = os.fspath(directory)
+    return [os.path.join(directory, f) for f in sorted(f for f in os.listdir(directory)
+                                                       if f.lower().endswith(MESH_EXTENSIONS))]
+
+
+def read_collection(directory: str | os.PathLike, maps_dir: str | os.PathLike | None = None,
+                    arrays: list[tuple[np.ndarray, np.ndarray]] | None = None) -> Collection:
     """Read every mesh file of `directory` (sorted by name) and, from `maps_dir`,
-    `<file stem>.txt` vertex maps (one 0-based integer per line) where present."""
+    `<file stem>.txt` vertex maps (one 0-based integer per line) where present. arrays:
+    (vertices, faces) of those files read already (core.operator_pool.DirectoryPrefetch.meshes),
+    used when there is one per file (else the files are read)."""
     directory = os.fspath(directory)
     if not os.path.isdir(directory):
         raise CollectionError(f"{directory}: not a directory")
-    files = sorted(f for f in os.listdir(directory) if f.lower().endswith(MESH_EXTENSIONS))
+    files = [os.path.basename(f) for f in mesh_files(directory)]
     if len(files) < 2:
         raise CollectionError(
             f"{directory}: a collection needs at least 2 mesh files ({', '.join(MESH_EXTENSIONS)}), found {len(files)}")
-    shapes = [read_mesh(os.path.join(directory, f)) for f in files]
+    if arrays is not None and len(arrays) == len(files):
+        shapes = [Mesh(v, fc, name=os.path.join(directory, f)) for (v, fc), f in zip(arrays, files)]
+    else:
+        shapes = [read_mesh(os.path.join(directory, f)) for f in files]
     maps: list[np.ndarray | None] = [None] * len(shapes)
     if maps_dir is not None:
         maps_dir = os.fspath(maps_dir)

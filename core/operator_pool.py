@@ -45,6 +45,19 @@ _BOOTSTRAP = (
 )
 
 
+_DIRECTORY_BOOTSTRAP = (
+    "import importlib.util, sys\n"
+    "core_dir, directory, outputs, kind, limit = sys.argv[1:6]\n"
+    "spec = importlib.util.spec_from_file_location('_shapecoll_core_worker', core_dir + '/__init__.py',\n"
+    "                                              submodule_search_locations=[core_dir])\n"
+    "pkg = importlib.util.module_from_spec(spec)\n"
+    "sys.modules[spec.name] = pkg\n"
+    "spec.loader.exec_module(pkg)\n"
+    "from _shapecoll_core_worker.operator_pool import directory_worker_main\n"
+    "sys.exit(directory_worker_main(directory, outputs, kind, int(limit)))\n"
+)
+
+
 def worker_count() -> int:
     """Processes sharing the operators (this one included): SHAPECOLL_WORKERS, else the CPU
     count (at most MAX_WORKERS)."""
@@ -91,6 +104,116 @@ def worker_main(inputs: str, outputs: str, kind: str, k: int | None = None) -> i
         np.savez(out + ".tmp.npz", **arrays)
         os.replace(out + ".tmp.npz", out)
     return 0
+
+
+def directory_worker_main(directory: str, outputs: str, kind: str, max_vertices: int) -> int:
+    """In a worker process: read every mesh file of `directory` in read_collection's order,
+    write their arrays to outputs_meshes.npz (v0, f0, v1, ...), then the operator of each to
+    outputs_<i>.npz (pack's arrays and "key", its core.laplacian.mesh_key); no operators
+    when the first has more than max_vertices vertices."""
+    from .collection import mesh_files
+    from .laplacian import mesh_key
+    from .mesh import read_mesh
+
+    meshes = [read_mesh(path) for path in mesh_files(directory)]
+    arrays = {}
+    for i, mesh in enumerate(meshes):
+        arrays[f"v{i}"], arrays[f"f{i}"] = mesh.vertices, mesh.faces
+    np.savez(f"{outputs}_meshes.tmp.npz", **arrays)
+    os.replace(f"{outputs}_meshes.tmp.npz", f"{outputs}_meshes.npz")
+    for i, mesh in enumerate(meshes):
+        if i == 0 and mesh.n_vertices > max_vertices:
+            return 0
+        arrays = pack(laplace_operator(mesh, kind=kind))
+        arrays["key"] = np.array(mesh_key(mesh))
+        out = f"{outputs}_{i}.npz"
+        np.savez(out + ".tmp.npz", **arrays)
+        os.replace(out + ".tmp.npz", out)
+    return 0
+
+
+class DirectoryPrefetch:
+    """The Laplace operators of a directory's meshes built in a worker process from the start
+    of a command (`python -m core match`: B's files are read and their operators built
+    there while this process imports, reads A and builds A's; `meshes()` hands over the
+    arrays the worker read, so B is read once). `into(cache, meshes)` waits for the worker and stores the operator of every mesh whose content the
+    worker read too (same code, same arrays: the same operator bit for bit; matched by
+    mesh_key, so a file changed meanwhile is simply built here). Meshes above max_vertices
+    (matched on proxies, core.proxy) get nothing. start returns None where a worker cannot
+    run (one CPU, SHAPECOLL_WORKERS=1, no usable Python)."""
+
+    def __init__(self, proc, tmp):
+        self.proc, self._tmp = proc, tmp
+
+    @classmethod
+    def start(cls, directory: str, kind: str, max_vertices: int):
+        if worker_count() < 2 or not _usable_python() or not os.path.isdir(directory):
+            return None
+        tmp = tempfile.TemporaryDirectory(prefix="shapecoll_dir_ops_")
+        env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
+                   PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        kw = {"creationflags": getattr(subprocess, "CREATE_NO_WINDOW", 0)} if sys.platform == "win32" else {}
+        try:
+            with open(Path(tmp.name) / "stderr.txt", "wb") as err:
+                proc = subprocess.Popen([sys.executable, "-c", _DIRECTORY_BOOTSTRAP, str(Path(__file__).resolve().parent),
+                                         os.path.abspath(directory), str(Path(tmp.name) / "op"), kind,
+                                         str(int(max_vertices))],
+                                        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, **kw)
+        except OSError:
+            tmp.cleanup()
+            return None
+        return cls(proc, tmp)
+
+    def meshes(self, timeout: float = 600.0) -> list[tuple[np.ndarray, np.ndarray]] | None:
+        """The (vertices, faces) of the directory's meshes as the worker read them, in
+        read_collection's order, once it has (at most timeout s); None when it failed."""
+        path = Path(self._tmp.name) / "op_meshes.npz"
+        t0 = time.perf_counter()
+        while not path.is_file():
+            if self.proc.poll() is not None and not path.is_file():
+                return None
+            if time.perf_counter() - t0 > timeout:
+                return None
+            time.sleep(0.005)
+        with np.load(path) as z:
+            n = len(z.files) // 2
+            return [(z[f"v{i}"], z[f"f{i}"]) for i in range(n)]
+
+    def cancel(self) -> None:
+        """Stop the worker and drop its files."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self._tmp.cleanup()
+
+    def into(self, cache, meshes, timeout: float = 600.0) -> int:
+        """Wait for the worker (at most timeout s) and store in `cache` the operators of the
+        `meshes` it built (the wait counts in cache.stats["laplacian_s"]); how many."""
+        from .laplacian import mesh_key
+
+        t0 = time.perf_counter()
+        stored = 0
+        try:
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                return 0
+            if self.proc.returncode != 0:
+                return 0
+            by_key = {mesh_key(m): m for m in meshes}
+            for out in sorted(Path(self._tmp.name).glob("op_*.npz")):
+                if out.name.endswith(".tmp.npz") or out.name == "op_meshes.npz":
+                    continue
+                with np.load(out) as z:
+                    mesh = by_key.get(str(z["key"]))
+                    if mesh is not None:
+                        cache.store(mesh, unpack(z))
+                        stored += 1
+            return stored
+        finally:
+            self.cancel()
+            cache.stats["laplacian_s"] += time.perf_counter() - t0
+            cache.stats["laplacian_n"] += stored
 
 
 class BasisPrefetch:

@@ -95,3 +95,36 @@ def test_shares_give_the_late_starting_workers_less():
         if per_op >= 0.2:
             assert abs(len(sh[0]) * per_op - (1.0 + len(sh[1]) * per_op)) <= per_op * procs
     assert [len(s) for s in operator_pool.split_shares(list(range(23)), 2, 0.2, startup=1.0)] == [14, 9]
+
+
+def test_a_directory_prefetch_stores_the_operators_built_here(tmp_path, monkeypatch):
+    """DirectoryPrefetch (python -m core match's B side): the worker reads the directory as
+    read_collection does (the same arrays, handed over by meshes()) and its operators are the
+    ones built here, bit for bit; a mesh it did
+    not read (content changed) is not given one; above max_vertices it builds nothing."""
+    from core.collection import read_collection
+    from core.mesh import write_obj
+
+    monkeypatch.setenv("SHAPECOLL_WORKERS", "2")
+    ms = meshes(3)
+    for i, m in enumerate(ms):
+        write_obj(tmp_path / f"s{i}.obj", m)
+    col = read_collection(tmp_path)
+    pre = operator_pool.DirectoryPrefetch.start(str(tmp_path), "auto", 10 ** 6)
+    assert pre is not None
+    arrays = pre.meshes()
+    assert len(arrays) == 3 and all(np.array_equal(v, m.vertices) and np.array_equal(f, m.faces)
+                                    for (v, f), m in zip(arrays, col.shapes))
+    again = read_collection(tmp_path, arrays=arrays)
+    assert [m.name for m in again.shapes] == [m.name for m in col.shapes]
+    cache = SpectralCache("auto")
+    other = Mesh(col.shapes[0].vertices * 1.01, col.shapes[0].faces, name="changed")
+    assert pre.into(cache, col.shapes[1:] + [other]) == 2
+    assert cache.stats["laplacian_n"] == 2
+    for m in col.shapes[1:]:
+        assert same(cache.operator(m), operator_pool.laplace_operator(m, kind="auto"))
+    assert cache.stats["laplacian_n"] == 2  # found in the cache, not rebuilt
+    small = operator_pool.DirectoryPrefetch.start(str(tmp_path), "auto", ms[0].n_vertices - 1)
+    assert small.into(SpectralCache("auto"), col.shapes) == 0
+    monkeypatch.setenv("SHAPECOLL_WORKERS", "1")
+    assert operator_pool.DirectoryPrefetch.start(str(tmp_path), "auto", 10 ** 6) is None
