@@ -111,7 +111,7 @@ def _modules(pkg) -> SimpleNamespace:
         return importlib.import_module(f"{pkg.__name__}.{name}")
 
     return SimpleNamespace(ops_run=mod("ops_run"), ops_sample=mod("ops_sample"), sampling=mod("sampling"), uv=mod("uv"),
-                           run_report=mod("run_report"),
+                           run_report=mod("run_report"), store=mod("store"),
                            transaction=mod("transaction"), errors=mod("core.errors"),
                            outputs=mod("core.outputs"), settings=mod("core.settings"),
                            rig_pose_generator=mod("core.rig_pose_generator"))
@@ -141,6 +141,8 @@ def compute(plan: Plan, mods, context) -> Computed:
     if plan.uv:  # every refusal of the UV write-back that does not need the map, before the work
         mods.uv.check_transfer(context, plan.source, plan.target, plan.uv, plan.uv_new, source_sample=sa,
                                target_sample=sb)
+    for sample in (sa, sb):  # their records (stored by write_into_scene) are packed while the core computes
+        mods.store.pack_in_background(sample)
     why = ops_run.two_shape_reason(sa, sb, plan.static)
     if why is not None and not plan.static:
         print(f"shapecoll: note: {why}", file=sys.stderr, flush=True)

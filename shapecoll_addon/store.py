@@ -95,8 +95,33 @@ def record_to_sample(rec) -> Sample:
                   meta.get("bone_names"), arr.get("rest_positions"))
 
 
+_PACKING: dict = {}  # id(sample) -> (sample, Future of its record): pack_in_background's
+_PACKING_KEPT = 4
+_POOL = None
+
+
+def pack_in_background(sample: Sample) -> None:
+    """Start packing `sample`'s record (sample_to_record) in a worker thread; save_sample takes
+    that record instead of packing again. zlib (the .npz deflate, ~0.3 s of CPU for X Bot and
+    Y Bot's 12 frames) releases the GIL, so the batch run packs while the core computes. The
+    sample must not change until it is saved (samples are not changed once taken)."""
+    global _POOL
+    import concurrent.futures
+
+    if _POOL is None:
+        _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="shapecoll_pack")
+    _PACKING[id(sample)] = (sample, _POOL.submit(sample_to_record, sample))
+    while len(_PACKING) > _PACKING_KEPT:  # samples never saved (a failed run) are let go
+        _PACKING.pop(next(iter(_PACKING)))
+
+
 def save_sample(scene, side: str, sample: Sample) -> None:
-    scene[_key(side)] = sample_to_record(sample)
+    pending = _PACKING.pop(id(sample), None)
+    if pending is not None and pending[0] is sample:
+        rec = pending[1].result()
+    else:
+        rec = sample_to_record(sample)
+    scene[_key(side)] = rec
 
 
 def load_sample(scene, side: str) -> Sample | None:
