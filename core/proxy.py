@@ -3,8 +3,8 @@
 The matching (core.matching) needs a Laplace operator of every shape of both collections and
 an eigenbasis per base pair it tries; at 30K vertices (Mixamo robots, point-cloud operators)
 that is most of the run (X Bot -> Y Bot, 12 frames: 24 operators of ~1.1 s and 7 eigenbases of
-~1.6 s of CPU, against ~0.2 s and ~0.3 s at 6K). Which pose matches which is a question about
-the low frequencies, and a proxy of 6K vertices has the same ones. So, when a collection's
+~1.6 s of CPU, against ~0.2 s and ~0.3 s at 6K; proxies have 4K). Which pose matches which is a question about
+the low frequencies, and a proxy of 4K vertices has the same ones. So, when a collection's
 first shape has more than PROXY_ABOVE welded vertices, `match_with_proxies`
 
 1. decimates that shape's welded mesh to PROXY_VERTICES vertices (core.resampling.decimated:
@@ -39,7 +39,8 @@ from .resampling import decimated
 from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, inverse_eigenvalues
 
-PROXY_VERTICES = 6000  # welded vertices of a matching proxy
+PROXY_VERTICES = 4000  # welded vertices of a matching proxy (6000 before: X Bot -> Y Bot's base map, with and
+# without the rig, bit-identical at 4000, 12/12, the same base pair; 3000 moved the base pair)
 PROXY_ABOVE = 20000  # proxies for collections whose first shape has more welded vertices (Michelle, 16K:
 # proxies lost 0.06 bone agreement on Soldier -> Michelle, 6/12 matched either way; X / Y Bot: 25K / 28K)
 
