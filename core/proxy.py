@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,7 +123,10 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
     settings = settings or MethodSettings()
     cache = cache or SpectralCache(settings.laplacian)
     t0 = time.perf_counter()
-    pa, pb = (collection_proxy(c, PROXY_VERTICES, PROXY_ABOVE) for c in (A, B))
+    # the two decimations side by side (numpy and scipy.sparse release the GIL for most of one:
+    # X Bot and Y Bot at load ~15, 12.8-15.9 s one after the other against 9.2-11.0 s; the same arrays)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        pa, pb = pool.map(lambda c: collection_proxy(c, PROXY_VERTICES, PROXY_ABOVE), (A, B))
     if pa is None and pb is None:
         return match_collections(A, B, settings, cache=cache, progress=progress, **kwargs)
     t_proxy = time.perf_counter() - t0
