@@ -3,7 +3,7 @@
 A collection of 12 frames of a 28K-vertex multi-piece character needs 12 point-cloud
 Laplacians of about 1 s each (robust-laplacian holds Python's lock, so threads do not help).
 `build_operators` builds the first missing operator here and times it; when the rest would
-take longer than PARALLEL_MIN_SECONDS it hands shares of them to worker processes
+take longer than PARALLEL_MIN_SECONDS (2 s) it hands shares of them to worker processes
 (`sys.executable`: Blender's own Python inside Blender) and builds its own share meanwhile.
 The workers run this very core (loaded from its folder under a private package name) on the
 same arrays, so the operators are the same as built here, bit for bit; a worker that fails
@@ -27,7 +27,10 @@ from .laplacian import LaplaceOperator, WeldedMesh, laplace_operator, spectral_b
 from .mesh import Mesh
 from .progress import report
 
-PARALLEL_MIN_SECONDS = 3.0  # estimated seconds of the remaining operators below which all are built here
+PARALLEL_MIN_SECONDS = 2.0  # estimated seconds of the remaining operators below which all are built here
+# (3.0 before: X Bot / Y Bot's 23 remaining 4000-vertex proxy operators, 0.15-0.16 s of CPU each at load ~15,
+# ~0.1 s idle by the 6000-vertex ones' ratio, could have been built here one after the other; cat/lion's 19
+# remaining, ~0.07 s each idle (its laplacians timer: 1.4 s), stay here)
 MAX_WORKERS = 4
 WORKER_STARTUP_S = 1.0  # about what a worker needs before its first operator (imports)
 
