@@ -101,20 +101,27 @@ def _similarity(X: np.ndarray, Y: np.ndarray, w: np.ndarray):
     return s, R, my - s * R @ mx
 
 
-def _folded(points, faces, sv, sf, tri_of_vertex, target_area) -> np.ndarray:
-    """(m,) bool: target triangles whose image (points (n, 3) on the source) is collapsed or
-    flipped (core.metrics.fold_shares' test)."""
-    collapsed, flipped = _fold_flags(points, faces, sv, sf, tri_of_vertex, target_area)
-    return collapsed | flipped
-
-
-def _fold_flags(points, faces, sv, sf, tri_of_vertex, target_area):
-    """((m,) collapsed, (m,) flipped) of the target triangles' images (_folded)."""
-    q = points[faces]
-    n_img = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+def _source_normals(sv, sf):
+    """((m_A, 3) unit normals, total area) of the source triangles (_fold_flags reads them)."""
     an = np.cross(sv[sf[:, 1]] - sv[sf[:, 0]], sv[sf[:, 2]] - sv[sf[:, 0]])
     src_area = 0.5 * np.linalg.norm(an, axis=1).sum()
     an /= np.maximum(np.linalg.norm(an, axis=1, keepdims=True), 1e-300)
+    return an, src_area
+
+
+def _folded(points, faces, sv, sf, tri_of_vertex, target_area, source_normals=None) -> np.ndarray:
+    """(m,) bool: target triangles whose image (points (n, 3) on the source) is collapsed or
+    flipped (core.metrics.fold_shares' test)."""
+    collapsed, flipped = _fold_flags(points, faces, sv, sf, tri_of_vertex, target_area, source_normals)
+    return collapsed | flipped
+
+
+def _fold_flags(points, faces, sv, sf, tri_of_vertex, target_area, source_normals=None):
+    """((m,) collapsed, (m,) flipped) of the target triangles' images (_folded);
+    source_normals: _source_normals(sv, sf) (computed when None)."""
+    q = points[faces]
+    n_img = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+    an, src_area = _source_normals(sv, sf) if source_normals is None else source_normals
     ref = an[tri_of_vertex[faces]].sum(axis=1)
     img = 0.5 * np.linalg.norm(n_img, axis=1) / max(src_area, 1e-300)
     orig = target_area / max(target_area.sum(), 1e-300)
@@ -228,7 +235,8 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
         hidden = hidden_triangles(sv, sf, source_uvs, source_islands, pieces=tri_piece)
     else:
         hidden = np.zeros(len(sf), bool)
-    folded0 = _folded(P, tf, sv, sf, tri, t_area)
+    s_normals = _source_normals(sv, sf)  # read by every fold test below
+    folded0 = _folded(P, tf, sv, sf, tri, t_area, s_normals)
     before = float(folded0.sum() / max(int((t_area > 0).sum()), 1))
     on_itself = len(tv) and np.abs(P - tv).max() <= 1e-9 * float(np.linalg.norm(tv.max(0) - tv.min(0)))
     if not folded0.any() or on_itself:  # nothing to smooth; or each target vertex on itself (a self map)
@@ -289,7 +297,7 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     # large mirrored regions turned back (their images become a proper similarity's), each
     # kept when it folds fewer of its triangles than without
     ta = 0.5 * np.linalg.norm(fn, axis=1)
-    P_fit, regions = _unmirror(X, Pw, F, _fold_flags(Pw, F, sv, sf, tri[first], ta)[1], ta, MIRRORED)
+    P_fit, regions = _unmirror(X, Pw, F, _fold_flags(Pw, F, sv, sf, tri[first], ta, s_normals)[1], ta, MIRRORED)
     for fit in regions:
         Q1 = base + lu.solve(w[:, None] * (np.where(np.isin(np.arange(n_w), fit)[:, None], P_fit, Pw) - base))
         t1, b1 = project(Q1, fit)
@@ -299,13 +307,13 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
             ct, cb = out_t.copy(), out_b.copy()
             ct[fit], cb[fit] = tt, bb
             pts = np.einsum("nc,ncd->nd", cb, sv[sf[ct]])
-            col, flp = _fold_flags(pts, F[faces_c], sv, sf, ct, ta[faces_c])
+            col, flp = _fold_flags(pts, F[faces_c], sv, sf, ct, ta[faces_c], s_normals)
             folds.append(float(ta[faces_c][col | flp].sum()))
         if folds[1] < folds[0]:
             out_t[fit], out_b[fit] = t1, b1
     ntri, nbary = out_t[lab], out_b[lab]
     Pn = np.einsum("nc,ncd->nd", nbary, sv[sf[ntri]])
-    after = float(_folded(Pn, tf, sv, sf, ntri, t_area).sum() / max(int((t_area > 0).sum()), 1))
+    after = float(_folded(Pn, tf, sv, sf, ntri, t_area, s_normals).sum() / max(int((t_area > 0).sum()), 1))
     if after >= before:
         return TextureMap(tri, bary, False, before, after)
     return TextureMap(ntri, nbary, True, before, after)

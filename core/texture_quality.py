@@ -72,16 +72,21 @@ def island_densities(source_vertices, source_faces, source_corner_uvs, islands) 
     """(n_islands,) texel density of each source UV island: its UV area / its 3-D area."""
     _, a_uv, a3 = _stretch_sq(np.asarray(source_vertices, float), np.asarray(source_faces, np.int64),
                               np.asarray(source_corner_uvs, float))
-    isl = np.asarray(islands, np.int64)
+    return _densities(np.asarray(islands, np.int64), a_uv, a3)
+
+
+def _densities(isl, a_uv, a3) -> np.ndarray:
+    """(n_islands,) UV area / 3-D area per island of the triangles' areas (island_densities)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.bincount(isl, a_uv) / np.bincount(isl, a3)
     return np.where(np.isfinite(d), d, 0.0)
 
 
-def _island_stretch(v, f, uv, density, area_ratio, collapse_ratio):
+def _island_stretch(v, f, uv, density, area_ratio, collapse_ratio, stretch_sq=None):
     """(collapsed (m,) bool, L2_t (m,), 3-D areas (m,)): each triangle's L2 stretch relative to
-    the texel density `density` (m,) its island is painted at, 3-D areas times `area_ratio`."""
-    l2sq, a_uv, a3 = _stretch_sq(v, f, uv)
+    the texel density `density` (m,) its island is painted at, 3-D areas times `area_ratio`;
+    stretch_sq: _stretch_sq(v, f, uv) when the caller has it."""
+    l2sq, a_uv, a3 = _stretch_sq(v, f, uv) if stretch_sq is None else stretch_sq
     fair = a3 * area_ratio * density
     collapsed = (a3 > 0) & (a_uv < collapse_ratio * fair)
     with np.errstate(invalid="ignore"):
@@ -140,18 +145,20 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
     if ref.shape != (len(f),) or (len(ref) and (ref.min() < 0 or ref.max() >= len(sf))):
         raise MeshError(f"texture_quality: reference_triangles must be ({len(f)},) source triangle indices")
     isl = uv_islands(sf, suv, sv) if source_islands is None else np.asarray(source_islands, np.int64)
-    dens = island_densities(sv, sf, suv, isl)
-    _, _, a3_src = _stretch_sq(sv, sf, suv)
-    _, _, a3_tgt = _stretch_sq(v, f, uv)
+    src_sq = _stretch_sq(sv, sf, suv)  # the source's, read three times below
+    dens = _densities(isl, src_sq[1], src_sq[2])  # island_densities
+    a3_src = src_sq[2]
+    tgt_sq = _stretch_sq(v, f, uv)
+    a3_tgt = tgt_sq[2]
     ratio = a3_src.sum() / max(a3_tgt.sum(), 1e-300)
-    collapsed, l2, a3 = _island_stretch(v, f, uv, dens[isl[ref]], ratio, collapse_ratio)
+    collapsed, l2, a3 = _island_stretch(v, f, uv, dens[isl[ref]], ratio, collapse_ratio, tgt_sq)
     has = a3 > 0
     n = max(int(has.sum()), 1)
     orient = chart_orientation(suv, isl)[ref]
     flipped = has & ~collapsed & (signed_uv_areas(uv) * orient < 0)
     stretched = has & ~collapsed & (l2 > STRETCHED)
     med, l2n = _median_l2(l2, a3, has & ~collapsed)
-    s_col, s_l2, s_a3 = _island_stretch(sv, sf, suv, dens[isl], 1.0, collapse_ratio)
+    s_col, s_l2, s_a3 = _island_stretch(sv, sf, suv, dens[isl], 1.0, collapse_ratio, src_sq)
     s_med, s_l2n = _median_l2(s_l2, s_a3, (s_a3 > 0) & ~s_col)
     hid = hidden_triangles(sv, sf, suv, isl) if hidden is None else np.asarray(hidden, bool).ravel()
     st = uv_stretch(v, f, uv, collapse_ratio)
