@@ -75,7 +75,7 @@ def bone_affine_points(stack_B: np.ndarray, images: np.ndarray, dominant_B: np.n
 
 def bone_warped_map(A, B, pairs, base_pair, triangles: np.ndarray, barycentric: np.ndarray, stack_A: np.ndarray,
                     mass_B: np.ndarray, rig_A: np.ndarray, rig_B: np.ndarray, rounds: int | None = None,
-                    pull: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    pull: float | None = None, graph=None, welded_B=None) -> tuple[np.ndarray, np.ndarray]:
     """(triangles (n_B,) into A's base faces, barycentric (n_B, 3)): the map B -> A of the
     base pair after `rounds` of bone_affine_points and projection (module docstring).
 
@@ -83,16 +83,19 @@ def bone_warped_map(A, B, pairs, base_pair, triangles: np.ndarray, barycentric: 
     columns of stack_A (n_A, 3 len(pairs)), core.pose_alignment.stacked_positions);
     rig_A (n_A, m), rig_B (n_B, m): the corresponding bones' weights at the base shapes'
     vertices (any common scale); mass_B (n_B,) vertex areas of B's base shape; rounds, pull
-    None: WARP_ROUNDS, RIG_PULL."""
+    None: WARP_ROUNDS, RIG_PULL; graph: core.guided_map.SurfaceGraph of A's base shape,
+    welded_B: core.laplacian.weld_mesh of B's, when the caller has them."""
     rounds = WARP_ROUNDS if rounds is None else rounds
     pull = RIG_PULL if pull is None else pull
-    from .guided_map import SurfaceGraph, project_near, walk_to_nearest
+    from .guided_map import SurfaceGraph, per_welded, project_near, walk_to_nearest
+    from .laplacian import weld_mesh
     from .pose_alignment import aligned_stack
 
     ia, ib = (int(x) for x in base_pair)
     mA = A.shapes[ia]
     tri, bary = np.asarray(triangles, np.int64), np.asarray(barycentric, float)
-    g = SurfaceGraph(mA)
+    g = SurfaceGraph(mA) if graph is None else graph
+    weld_B = (weld_mesh(B.shapes[ib]) if welded_B is None else welded_B).weld
     sw = stack_A[g.rep]
     has = rig_B.max(axis=1) > 0
     dominant = np.where(has, np.argmax(rig_B, axis=1), -1)
@@ -105,6 +108,7 @@ def bone_warped_map(A, B, pairs, base_pair, triangles: np.ndarray, barycentric: 
         images = np.einsum("nk,nkd->nd", bary, stack_A[mA.faces[tri]])
         X = np.concatenate([bone_affine_points(stack_B, images, dominant, mass_B), scale * rig_B], axis=1)
         start = weld_of[mA.faces[tri, np.argmax(bary, axis=1)]]
-        face, bary = project_near(g, space_A, X, walk_to_nearest(g, space_A, X, start))
+        face, bary = per_welded(weld_B, lambda Xq, s: project_near(g, space_A, Xq, walk_to_nearest(g, space_A, Xq, s)),
+                                X, start)
         tri = g.original_face[face]
     return tri, bary

@@ -69,12 +69,15 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
         rig = dict((name, (lo, hi)) for name, lo, hi in guides.blocks).get("rig")
         first = phiA.shape[1]  # the guides' first column
         guard = None if rig is None else slice(first + rig[0], first + rig[1])
-        tri, bc = gm.guided_pointmap(mA, mB, eA, eB, stack_A, seed=settings.seed, guard=guard)
+        # the welded base meshes of the bases' operators: the graph of A both searches walk on, B's seam copies
+        g, wB = gm.SurfaceGraph(mA, da.basis.operator.welded), db.basis.operator.welded
+        tri, bc = gm.guided_pointmap(mA, mB, eA, eB, stack_A, seed=settings.seed, guard=guard, graph=g, welded_B=wB)
         if guard is not None and bone_warp.WARP_ROUNDS > 0:
             tri, bc = bone_warp.bone_warped_map(A, B, use, (ia, ib), tri, bc, stack_A, massB, eA[:, guard],
-                                                eB[:, guard])
+                                                eB[:, guard], graph=g, welded_B=wB)
         stack_B = pa.aligned_stack(A, B, use, (ia, ib), np.arange(mB.n_vertices), (tri, bc), massB)
-        tri, bc, _ = pa.fix_mirrored_pieces(mA, mB, tri, bc, stack_A, stack_B)
+        tri, bc, _ = pa.fix_mirrored_pieces(mA, mB, tri, bc, stack_A, stack_B, welded_A=da.basis.operator.welded,
+                                            welded_B=wB)
     t["pointmap"] = time.perf_counter() - t0
     report(progress, "point-to-point map", 1.0)
     return C, PointMap(tri, bc, nearest_corner(mA, tri, bc), ia, ib), t

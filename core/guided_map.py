@@ -35,6 +35,7 @@ from .laplacian import connected_pieces, weld_mesh
 from .mesh import Mesh
 from .motion import ring_matrix
 from .pointmap import closest_in_triangle
+from .threads import each
 
 POSITION_WEIGHT = 3.0  # weight of the stacked positions in the joint space (as the guides')
 K_INIT = 20  # basis size of the guided solve (ZoomOut then grows it to k1)
@@ -92,13 +93,20 @@ def guided_zoomout(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: 
     """(C, T): ZoomOut of C (k, k) to (k_end, k_end) with every pointwise map read in the
     joint space (joint_embeddings), for the B vertices `samples_B` against A's
     `candidates_A`; T (len(samples_B),) the A vertex of each sample read from the final C."""
+    from .nearest import CellIndex
+
     k = C.shape[0]
     pB, gB = phi_B[samples_B], guides_B[samples_B]
     mB = mass_B[samples_B] / mass_B[samples_B].sum()
     gA = guides_A[candidates_A]
+    near = None
     while True:
         eA, eB = joint_embeddings(C, phi_A[candidates_A], pB, gA, gB, weight)
-        T = candidates_A[nearest_rows(eA, eB)[0]]
+        if eA.shape[1] <= 16:
+            near = nearest_rows(eA, eB)[0]
+        else:  # the previous size's map bounds the search (the same answers, fewer cells scanned)
+            near = CellIndex(eA).nearest(eB, hint=near)[0]
+        T = candidates_A[near]
         if k >= k_end:
             return C, T
         k = min(k + step, k_end)
@@ -106,13 +114,14 @@ def guided_zoomout(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: 
 
 
 class SurfaceGraph:
-    """A mesh welded (core.laplacian.weld_mesh) with what the local searches need: rep
+    """A mesh welded (core.laplacian.weld_mesh; welded: its result when the caller has it,
+    e.g. the base shape's LaplaceOperator.welded) with what the local searches need: rep
     (n_w,) one original vertex per welded vertex, ring1 (n_w, n_w) one-ring incl. self,
     vertex_faces (n_w, m_w) the welded faces around each vertex, faces (m_w, 3) welded,
     original_face (m_w,) their index in the mesh's faces."""
 
-    def __init__(self, mesh: Mesh):
-        w = weld_mesh(mesh)
+    def __init__(self, mesh: Mesh, welded=None):
+        w = weld_mesh(mesh) if welded is None else welded
         n = len(w.vertices)
         self.weld, self.faces, self.original_face = w.weld, w.faces, w.kept_faces
         self.rep = np.full(n, -1, np.int64)
@@ -150,11 +159,13 @@ def walk_to_nearest(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, start: np
     """(n,) welded vertex nearest each row of X (n, p) found by walking from `start` (n,)
     over g's one-rings in the space emb_w (n_w, p) until no neighbour is closer (distances
     ranked in float32, |v|^2 - 2 v.x). chunk: queries per pass (the answers do not depend on
-    it; 1024 keeps the gathered rows in cache: X Bot -> Y Bot 0.21 -> 0.12 s against 4096)."""
+    it; 1024 keeps the gathered rows in cache: X Bot -> Y Bot 0.21 -> 0.12 s against 4096);
+    the chunks run side by side (core.threads)."""
     E = np.ascontiguousarray(emb_w, np.float32)
     ee = np.einsum("ij,ij->i", E, E)
     cur = np.asarray(start, np.int64).copy()
-    for s in range(0, len(X), chunk):
+
+    def walk(s):  # one chunk of queries (the chunks side by side: core.threads)
         x, c = np.ascontiguousarray(X[s:s + chunk], np.float32), cur[s:s + chunk].copy()
         active = np.arange(len(c))  # the queries still walking (one that stayed put stays put)
         for _ in range(max_steps):
@@ -167,6 +178,8 @@ def walk_to_nearest(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, start: np
             active = active[moved]
             c[active] = nxt[moved]
         cur[s:s + chunk] = c
+
+    each(walk, range(0, len(X), chunk))
     return cur
 
 
@@ -175,11 +188,13 @@ def project_near(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, start: np.nd
     """(welded face (n,), barycentric (n, 3)): the closest point to each row of X (n, p) on
     the faces around the welded vertex start (n,) (a vertex nearest to it: walk_to_nearest)
     of the surface embedded by emb_w (n_w, p). chunk: queries per pass (the answers do not
-    depend on it; X Bot -> Y Bot's 219-column embedding 0.53-0.73 s with 4096, 0.38 s with 1024)."""
+    depend on it; X Bot -> Y Bot's 219-column embedding 0.53-0.73 s with 4096, 0.38 s with 1024;
+    the chunks run side by side, core.threads)."""
     F = g.faces
     face = np.empty(len(X), np.int64)
     bary = np.empty((len(X), 3))
-    for s in range(0, len(X), chunk):
+
+    def project(s):  # one chunk of queries (the chunks side by side: core.threads)
         x, c = X[s:s + chunk], start[s:s + chunk]
         q, f = _row_pairs(g.vertex_faces, c)
         uf, inv = np.unique(f, return_inverse=True)  # the faces this chunk needs, once each
@@ -192,7 +207,24 @@ def project_near(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, start: np.nd
         best = _best_per_query(q, d2, len(c))
         face[s:s + chunk] = f[best]
         bary[s:s + chunk] = bc[best]
+
+    each(project, range(0, len(X), chunk))
     return face, bary
+
+
+def per_welded(weld: np.ndarray, fn, *rows):
+    """fn(*rows) (each array with one row per vertex of a mesh) computed once per welded
+    vertex (weld (n,): core.laplacian.weld_mesh's) when every array is the same on all
+    copies of each welded vertex (a seam vertex split by the UV import: the same query,
+    the same answer), else on all rows; fn's outputs (arrays, one row per query, or a tuple
+    of them) come back with one row per vertex. Y Bot: 35434 vertices, 27850 welded."""
+    rep = np.full(int(weld.max()) + 1 if len(weld) else 0, -1, np.int64)
+    rep[weld[::-1]] = np.arange(len(weld))[::-1]
+    same = rep[weld]
+    if len(rep) == len(weld) or not all(np.array_equal(a[same], a) for a in rows):
+        return fn(*rows)
+    out = fn(*[a[rep] for a in rows])
+    return tuple(o[weld] for o in out) if isinstance(out, tuple) else out[weld]
 
 
 def nearest_start(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -213,12 +245,13 @@ def mean_edge(mesh: Mesh) -> float:
     return float(e.mean() / np.sqrt(max(mesh.total_area(), 1e-300)))
 
 
-def smoothing_operator(mesh_B: Mesh, length: float):
+def smoothing_operator(mesh_B: Mesh, length: float, welded=None):
     """(weld (n_B,), solve, mass): one implicit heat step (S + t W)^-1 S on B's welded mesh
-    (robust Laplacian, unit area), t = length^2 (length in units of sqrt(area))."""
+    (robust Laplacian, unit area), t = length^2 (length in units of sqrt(area)); welded:
+    weld_mesh(mesh_B) when the caller has it."""
     import robust_laplacian
 
-    w = weld_mesh(mesh_B)
+    w = weld_mesh(mesh_B) if welded is None else welded
     v = w.vertices
     area = 0.5 * np.linalg.norm(np.cross(v[w.faces[:, 1]] - v[w.faces[:, 0]], v[w.faces[:, 2]] - v[w.faces[:, 0]]),
                                 axis=1).sum()
@@ -229,10 +262,11 @@ def smoothing_operator(mesh_B: Mesh, length: float):
     return w.weld, solve, S
 
 
-def smooth_on(mesh_B: Mesh, P: np.ndarray, length: float) -> np.ndarray:
+def smooth_on(mesh_B: Mesh, P: np.ndarray, length: float, welded=None) -> np.ndarray:
     """(n_B, p): the points P (n_B, p) (one per vertex of B) after one implicit heat step of
-    `length` over B's surface (smoothing_operator); vertices welded together share the result."""
-    weld, solve, S = smoothing_operator(mesh_B, length)
+    `length` over B's surface (smoothing_operator; welded: weld_mesh(mesh_B) when the caller
+    has it); vertices welded together share the result."""
+    weld, solve, S = smoothing_operator(mesh_B, length, welded)
     nw = S.shape[0]
     cnt = np.maximum(np.bincount(weld, minlength=nw), 1).astype(float)
     Pw = np.zeros((nw, P.shape[1]))
@@ -244,7 +278,8 @@ def smooth_on(mesh_B: Mesh, P: np.ndarray, length: float) -> np.ndarray:
 
 def guided_pointmap(mesh_A: Mesh, mesh_B: Mesh, emb_A: np.ndarray, emb_B: np.ndarray,
                     stack_A: np.ndarray | None, smooth_rings: float | None = None, seed: int = 0,
-                    guard: slice | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    guard: slice | None = None, graph: SurfaceGraph | None = None,
+                    welded_B=None) -> tuple[np.ndarray, np.ndarray]:
     """(triangles (n_B,) into mesh_A.faces, barycentric (n_B, 3)): each row of emb_B (n_B, p)
     to its point on A's surface embedded by emb_A (n_A, p) (nearest_start, then project_near),
     then, with stack_A (n_A, q) and smooth_rings > 0, those points smoothed over B in the
@@ -252,21 +287,23 @@ def guided_pointmap(mesh_A: Mesh, mesh_B: Mesh, emb_A: np.ndarray, emb_B: np.nda
     None: SMOOTH_RINGS). guard: columns of the embeddings (the rig's skin weights) the
     smoothing must not cross: a vertex keeps its unsmoothed point where the smoothed one
     is farther from it in those columns than 1 + GUARD_SLACK times, plus GUARD_SLACK times
-    their RMS row norm on B (smoothing across a bone border would undo the rig's say)."""
+    their RMS row norm on B (smoothing across a bone border would undo the rig's say).
+    graph: SurfaceGraph(mesh_A), welded_B: weld_mesh(mesh_B), when the caller has them.
+    The searches run once per welded vertex of B where the queries allow (per_welded)."""
     smooth_rings = SMOOTH_RINGS if smooth_rings is None else smooth_rings
-    g = SurfaceGraph(mesh_A)
+    g = SurfaceGraph(mesh_A) if graph is None else graph
+    wB = weld_mesh(mesh_B) if welded_B is None else welded_B
     ew = emb_A[g.rep]
-    start = nearest_start(g, ew, emb_B, seed)
-    face, bary = project_near(g, ew, emb_B, start)
+    face, bary = per_welded(wB.weld, lambda E: project_near(g, ew, E, nearest_start(g, ew, E, seed)), emb_B)
     if stack_A is None or smooth_rings <= 0:
         return g.original_face[face], bary
     sw = stack_A[g.rep]
     P = np.einsum("nk,nkd->nd", bary, sw[g.faces[face]])
     # the step spans `smooth_rings` of B's edges (one of A's, when A is the coarser, smoothed
     # more and collapsed more: Soldier -> Michelle 43 % -> 47 % of B's triangles)
-    X = smooth_on(mesh_B, P, smooth_rings * mean_edge(mesh_B))
+    X = smooth_on(mesh_B, P, smooth_rings * mean_edge(mesh_B), wB)
     corner = g.faces[face, np.argmax(bary, axis=1)]
-    face1, bary1 = project_near(g, sw, X, walk_to_nearest(g, sw, X, corner))
+    face1, bary1 = per_welded(wB.weld, lambda Xq, c: project_near(g, sw, Xq, walk_to_nearest(g, sw, Xq, c)), X, corner)
     if guard is not None:
         gA, gB = ew[:, guard], emb_B[:, guard]
 

@@ -14,10 +14,16 @@ matrix product (BLAS), so the work grows like n^1.5 instead of n^2 and the answe
 Ties: identical rows (the welded copies of a seam vertex) are indexed once, as their lowest
 index, so the nearest of several identical rows is the one with the lowest index (as a
 brute-force argmin would pick); `blocks` returns every copy.
+
+`nearest` searches its groups of queries side by side (core.threads; a group's answers do not
+depend on the others), reads each group's distances to the centres once for both of its
+passes, and can start from a hint (a previous answer) instead of the first pass.
 """
 from __future__ import annotations
 
 import numpy as np
+
+from .threads import each
 
 GROUP_MAX = 256  # queries compared with their candidate cells in one product
 _SLACK = 1e-9  # relative slack of the pruning tests
@@ -100,19 +106,21 @@ class CellIndex:
         D -= rounding_margin(yy, float(self.cc.max()))[:, None]
         return np.sqrt(np.maximum(D, 0.0, out=D), out=D)
 
-    def _groups(self, Y: np.ndarray, yy: np.ndarray):
-        """Yield (q, Dc): query indices sharing a nearest centre (at most GROUP_MAX) and their
-        distances to every centre (len(q), n_cells)."""
+    def _group_queries(self, Y: np.ndarray, yy: np.ndarray) -> list[np.ndarray]:
+        """Query indices sharing a nearest centre, at most GROUP_MAX per group."""
         home = np.empty(len(Y), np.int64)
         for a in range(0, len(Y), 2048):
             home[a:a + 2048] = np.argmin(squared_distances(Y[a:a + 2048], yy[a:a + 2048], self.centres, self.cc),
                                          axis=1)
         order = np.argsort(home, kind="stable")
         bounds = np.flatnonzero(np.diff(home[order])) + 1
-        for g in np.split(order, bounds):
-            for a in range(0, len(g), GROUP_MAX):
-                q = g[a:a + GROUP_MAX]
-                yield q, self._centre_distances(Y[q], yy[q])
+        return [g[a:a + GROUP_MAX] for g in np.split(order, bounds) for a in range(0, len(g), GROUP_MAX)]
+
+    def _groups(self, Y: np.ndarray, yy: np.ndarray):
+        """Yield (q, Dc): the groups of _group_queries and their queries' distances to every
+        centre (len(q), n_cells)."""
+        for q in self._group_queries(Y, yy):
+            yield q, self._centre_distances(Y[q], yy[q])
 
     def _members(self, cells: np.ndarray) -> np.ndarray:
         """Positions (in the cell-sorted order) of the members of `cells`, ascending."""
@@ -144,8 +152,12 @@ class CellIndex:
             rows = self.copies[np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(cnt.sum())]
             yield q, np.sort(rows)
 
-    def nearest(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For every row of Y (m, k): (index of the nearest row of X (m,), squared distance (m,))."""
+    def nearest(self, Y: np.ndarray, hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """For every row of Y (m, k): (index of the nearest row of X (m,), squared distance (m,)).
+        hint (m,): a row of X per query (a guess, e.g. the answer of a previous, similar
+        search) whose distance bounds the search instead of a first pass over each query's
+        home cell (the answers are the same; ZoomOut's queries, which move little between
+        two sizes, scan fewer cells)."""
         Y = np.ascontiguousarray(Y, float)
         if Y.shape[1:] != self.X.shape[1:]:
             raise ValueError(f"queries have {Y.shape[1:]} columns, the index {self.X.shape[1]}")
@@ -153,12 +165,31 @@ class CellIndex:
         yy = row_norms2(Y)
         best = np.full(m, np.inf)
         arg = np.zeros(m, np.int64)
-        # first pass: the home cell (nearest centre) gives an upper bound per query
-        for q, Dc in self._groups(Y, yy):
-            self._scan(Y, yy, q, self._members(np.array([int(np.argmin(Dc[0]))])), best, arg)
-        for q, pos in self._candidate_positions(Y, yy, np.sqrt(best), None):
-            self._scan(Y, yy, q, pos, best, arg)
+        if hint is not None:
+            pos = self.position_of_row(np.asarray(hint, np.int64))
+            best = np.maximum(yy - 2.0 * np.einsum("ij,ij->i", Y, self.X[pos]) + self.xx[pos], 0.0)
+            arg = pos
+
+        def search(q):  # one group of queries (they touch only their own best / arg)
+            Dc = self._centre_distances(Y[q], yy[q])
+            if hint is None:  # the home cell (nearest centre) gives an upper bound per query
+                self._scan(Y, yy, q, self._members(np.array([int(np.argmin(Dc[0]))])), best, arg)
+            r = np.sqrt(best[q])[:, None] * (1 + _SLACK)
+            self._scan(Y, yy, q, self._members(np.flatnonzero(((Dc - self.radius[None, :]) <= r).any(axis=0))),
+                       best, arg)
+
+        each(search, self._group_queries(Y, yy))  # the groups side by side (core.threads)
         return self.first[self.order[arg]], best
+
+    def position_of_row(self, rows: np.ndarray) -> np.ndarray:
+        """Cell-sorted positions of rows of X (their distinct row's)."""
+        if not hasattr(self, "_position"):
+            distinct = np.empty(self.n_rows, np.int64)
+            distinct[self.copies] = np.repeat(np.arange(len(self.first)), np.diff(self.copies_start))
+            where = np.empty(self.n, np.int64)
+            where[self.order] = np.arange(self.n)
+            self._position = where[distinct]
+        return self._position[rows]
 
     def _scan(self, Y, yy, q, pos, best, arg) -> None:
         """Update best/arg of queries q with the rows at cell-sorted positions pos (ascending)."""

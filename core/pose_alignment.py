@@ -131,9 +131,10 @@ def consistent_pairs(A: Collection, B: Collection, pairs, base_pair, rows_B: np.
     return out
 
 
-def piece_labels(mesh: Mesh) -> np.ndarray:
-    """(n,) connected piece of every vertex of `mesh` after welding."""
-    w = weld_mesh(mesh)
+def piece_labels(mesh: Mesh, welded=None) -> np.ndarray:
+    """(n,) connected piece of every vertex of `mesh` after welding (welded: weld_mesh(mesh)
+    when the caller has it)."""
+    w = weld_mesh(mesh) if welded is None else welded
     f = w.faces
     n = len(w.vertices)
     i, j = np.concatenate([f[:, 0], f[:, 1]]), np.concatenate([f[:, 1], f[:, 2]])
@@ -153,18 +154,20 @@ def is_mirrored(X: np.ndarray, Y: np.ndarray) -> bool:
 
 
 def fix_mirrored_pieces(mesh_A: Mesh, mesh_B: Mesh, triangles: np.ndarray, barycentric: np.ndarray,
-                        stack_A: np.ndarray, stack_B: np.ndarray, rings: int = 3) -> tuple[np.ndarray, np.ndarray, int]:
+                        stack_A: np.ndarray, stack_B: np.ndarray, rings: int = 3, welded_A=None,
+                        welded_B=None) -> tuple[np.ndarray, np.ndarray, int]:
     """(triangles, barycentric, number of vertices re-mapped): every piece of B (piece_labels,
     >= MIN_PIECE vertices) that lands on A mirrored (is_mirrored, in the base poses) is
     mapped again: each of its vertices to the closest point, in the stacked space (stack_A
     (n_A, q) at A's vertices, stack_B (n_B, q) at B's), of A's triangles near where the
     piece landed (A's pieces that received at least a tenth of its vertices when A has
-    several, else the landing vertices grown by `rings` rings)."""
+    several, else the landing vertices grown by `rings` rings). welded_A, welded_B:
+    core.laplacian.weld_mesh of the two meshes when the caller has them."""
     tri, bary = np.array(triangles, np.int64), np.array(barycentric, float)
     fA = mesh_A.faces
     images = np.einsum("nk,nkd->nd", bary, mesh_A.vertices[fA[tri]])
     corner = fA[tri, np.argmax(bary, axis=1)]
-    lab_B, lab_A = piece_labels(mesh_B), piece_labels(mesh_A)
+    lab_B, lab_A = piece_labels(mesh_B, welded_B), piece_labels(mesh_A, welded_A)
     n_pieces_A = int(lab_A.max()) + 1
     ring = None
     moved = 0

@@ -201,3 +201,19 @@ def test_surface_walk_finds_what_a_search_of_every_vertex_finds():
         assert d_got[i] <= np.sum((P[nb] - X[i]) ** 2, axis=1).min() * (1 + 1e-5) + 1e-6
     d_best = np.min(np.sum((P[None, :, :] - X[:, None, :]) ** 2, axis=2), axis=1)
     assert np.mean(np.isclose(d_got, d_best, rtol=1e-5, atol=1e-6)) > 0.9
+
+
+def test_per_welded_searches_each_seam_vertex_once():
+    from core import guided_map as gm
+
+    weld = np.array([0, 1, 2, 1, 3, 0])  # vertices 3 and 5 copy 1 and 0
+    X = np.array([[0.0], [1.0], [2.0], [1.0], [3.0], [0.0]])
+    seen = []
+
+    def fn(x):
+        seen.append(len(x))
+        return x[:, 0] * 10
+    assert np.array_equal(gm.per_welded(weld, fn, X), X[:, 0] * 10)
+    X[5] = 7.0  # a copy that differs: every row is searched
+    assert np.array_equal(gm.per_welded(weld, fn, X), X[:, 0] * 10)
+    assert seen == [4, 6]

@@ -53,3 +53,16 @@ def test_blocks_hold_every_row_within_reach():
         total += len(q) * len(cols)
     assert (seen == 1).all()  # every query in exactly one group
     assert total < 0.8 * len(Y) * len(X)  # and the pruning does prune
+
+
+def test_a_hint_bounds_the_search_and_keeps_the_answers():
+    X = surface_embedding(40, 30, seed=4)
+    X[1000:1100] = X[0:100]
+    rng = np.random.default_rng(5)
+    Y = X[rng.integers(0, len(X), 600)] + 0.05 * rng.standard_normal((600, 30))
+    index = CellIndex(X)
+    idx, d2 = index.nearest(Y)
+    for hint in (idx, rng.integers(0, len(X), len(Y)), np.full(len(Y), 1050)):  # right, random, a copy
+        i2, e2 = index.nearest(Y, hint=hint)
+        assert np.array_equal(i2, idx)
+        np.testing.assert_allclose(e2, d2, atol=1e-10)
