@@ -24,10 +24,11 @@ import time
 
 from . import cli_correspond
 from .cli_common import add_method_flags, method_settings, write_results
-from .collection import check_basis_size, read_collection
+from .collection import check_basis_size, mesh_files, read_collection
 from .errors import ShapeCollError
 from .laplacian import SpectralCache
-from .operator_pool import DirectoryPrefetch
+from .matching import initial_base_pair
+from .operator_pool import PREFETCH_PATIENCE_S, DirectoryPrefetch
 from .proxy import PROXY_ABOVE, match_with_proxies
 from .outputs import check_output_dir
 from .pipeline import captured_warnings, run_pipeline
@@ -59,14 +60,20 @@ def run(args) -> int:
         for flag, value in (("--refine", args.refine), ("--pairs", args.pairs), ("--p2p", args.p2p)):
             if value is not None:
                 raise ShapeCollError(f"{flag} {value}: needs --correspond (it sets how the dense map is made)")
-    # B's files are read and their Laplacians built in a worker process while A is read here
-    # (collections matched as they are; above PROXY_ABOVE vertices the proxies' operators are
-    # built instead, so there it reads B only)
-    prefetch = DirectoryPrefetch.start(args.b_dir, settings.laplacian, PROXY_ABOVE)
+    # B's files are read and their Laplacians (and the first base's eigenbasis) built in a
+    # worker process while A is read and A's are built here, when a CPU is free (collections
+    # matched as they are; above PROXY_ABOVE vertices the proxies' operators are built
+    # instead: it reads B only)
+    try:  # the matching's first base pair (its eigenbases are built beside the Laplacians)
+        first = initial_base_pair(settings, len(mesh_files(args.a_dir)), len(mesh_files(args.b_dir)))
+    except (OSError, ValueError):  # read_collection says what is wrong below
+        first = None
+    prefetch = DirectoryPrefetch.start(args.b_dir, settings.laplacian, PROXY_ABOVE,
+                                       basis=None if first is None else (first[1], int(settings.k1)))
     cache = SpectralCache(settings.laplacian)
     try:
         A = read_collection(args.a_dir, args.maps_a)
-        B = read_collection(args.b_dir, args.maps_b, arrays=prefetch.meshes() if prefetch is not None else None)
+        B = read_collection(args.b_dir, args.maps_b, arrays=prefetch.meshes(0.0) if prefetch is not None else None)
         check_basis_size(A.shapes + B.shapes, settings.k1)
     except BaseException:
         if prefetch is not None:
@@ -76,15 +83,24 @@ def run(args) -> int:
     progress = StderrProgress()
     t_ops = 0.0
     try:
-        if prefetch is not None:
-            t1 = time.perf_counter()
-            try:
-                if A.shapes[0].n_vertices <= PROXY_ABOVE:  # A's full operators are the matching's (no proxy)
+        t1 = time.perf_counter()
+        try:
+            if A.shapes[0].n_vertices <= PROXY_ABOVE:  # A's full operators are the matching's (no proxy)
+                a_basis = None
+                if first is not None and first[0] < len(A):  # the first base's eigenbasis (GIL-free) on a
+                    cache.operator(A.shapes[first[0]])      # thread beside the other Laplacians (GIL-bound)
+                    a_basis = _on_thread(cache.basis, A.shapes[first[0]], int(settings.k1))
+                try:
                     cache.operators(A.shapes, progress)
-                prefetch.into(cache, B.shapes)
-            finally:
+                finally:
+                    if a_basis is not None:
+                        a_basis.join()
+            if prefetch is not None:  # what the worker has not built by then is built here
+                prefetch.into(cache, B.shapes, timeout=PREFETCH_PATIENCE_S)
+        finally:
+            if prefetch is not None:
                 prefetch.cancel()  # (done already by into, unless A's operators failed)
-            t_ops = time.perf_counter() - t1
+        t_ops = time.perf_counter() - t1
         with captured_warnings() as caught:
             if args.correspond:
                 res = run_pipeline(A, B, settings, cache=cache, progress=progress, pairs=args.pairs or "base",
@@ -111,3 +127,19 @@ def run(args) -> int:
     payload["warnings"] = (res.warnings if corr is not None else []) + caught
     write_results(out_dir, payload, maps)
     return 0
+
+
+def _on_thread(fn, *args):
+    """A started thread running fn(*args); its exception, if any, is dropped (the matching
+    computes the same thing again and raises it there)."""
+    import threading
+
+    def run():
+        try:
+            fn(*args)
+        except Exception:
+            pass
+
+    t = threading.Thread(target=run, name="shapecoll-first-basis", daemon=True)
+    t.start()
+    return t

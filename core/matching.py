@@ -153,6 +153,12 @@ def check_shapes_vary(col: Collection) -> None:
                           "so there is nothing to match on)")
 
 
+def initial_base_pair(settings: MethodSettings, n_a: int, n_b: int) -> tuple[int, int]:
+    """The first base pair match_collections takes when given none: seeded with settings.seed."""
+    rng = np.random.default_rng(settings.seed)
+    return int(rng.integers(n_a)), int(rng.integers(n_b))
+
+
 def match_collections(A: Collection, B: Collection, settings: MethodSettings | None = None, *,
                       cache: SpectralCache | None = None, progress=None,
                       initial_base: tuple[int, int] | None = None, certify: bool = True,
@@ -178,9 +184,8 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         check_shapes_vary(col)
     swap = len(A) > len(B)  # the smaller collection provides P
     timings: dict[str, float] = {"shape_differences": 0.0, "alignment": 0.0}
-    rng = np.random.default_rng(settings.seed)
     if initial_base is None:
-        base = (int(rng.integers(len(A))), int(rng.integers(len(B))))
+        base = initial_base_pair(settings, len(A), len(B))
     else:
         base = (int(initial_base[0]), int(initial_base[1]))
         if not (0 <= base[0] < len(A) and 0 <= base[1] < len(B)):

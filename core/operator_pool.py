@@ -50,14 +50,14 @@ _BOOTSTRAP = (
 
 _DIRECTORY_BOOTSTRAP = (
     "import importlib.util, sys\n"
-    "core_dir, directory, outputs, kind, limit = sys.argv[1:6]\n"
+    "core_dir, directory, outputs, kind, limit, base, k = sys.argv[1:8]\n"
     "spec = importlib.util.spec_from_file_location('_shapecoll_core_worker', core_dir + '/__init__.py',\n"
     "                                              submodule_search_locations=[core_dir])\n"
     "pkg = importlib.util.module_from_spec(spec)\n"
     "sys.modules[spec.name] = pkg\n"
     "spec.loader.exec_module(pkg)\n"
     "from _shapecoll_core_worker.operator_pool import directory_worker_main\n"
-    "sys.exit(directory_worker_main(directory, outputs, kind, int(limit)))\n"
+    "sys.exit(directory_worker_main(directory, outputs, kind, int(limit), int(base), int(k)))\n"
 )
 
 
@@ -109,11 +109,13 @@ def worker_main(inputs: str, outputs: str, kind: str, k: int | None = None) -> i
     return 0
 
 
-def directory_worker_main(directory: str, outputs: str, kind: str, max_vertices: int) -> int:
+def directory_worker_main(directory: str, outputs: str, kind: str, max_vertices: int, base: int = -1,
+                          k: int = 0) -> int:
     """In a worker process: read every mesh file of `directory` in read_collection's order,
     write their arrays to outputs_meshes.npz (v0, f0, v1, ...), then the operator of each to
-    outputs_<i>.npz (pack's arrays and "key", its core.laplacian.mesh_key); no operators
-    when the first has more than max_vertices vertices."""
+    outputs_<i>.npz (pack's arrays and "key", its core.laplacian.mesh_key), and with
+    0 <= base the first k eigenpairs of mesh `base` to outputs_basis.npz ("key", "evals",
+    "evecs"); no operators when the first has more than max_vertices vertices."""
     from .collection import mesh_files
     from .laplacian import mesh_key
     from .mesh import read_mesh
@@ -127,19 +129,44 @@ def directory_worker_main(directory: str, outputs: str, kind: str, max_vertices:
     for i, mesh in enumerate(meshes):
         if i == 0 and mesh.n_vertices > max_vertices:
             return 0
-        arrays = pack(laplace_operator(mesh, kind=kind))
+        op = laplace_operator(mesh, kind=kind)
+        if i == base:
+            base_op = op
+        arrays = pack(op)
         arrays["key"] = np.array(mesh_key(mesh))
         out = f"{outputs}_{i}.npz"
         np.savez(out + ".tmp.npz", **arrays)
         os.replace(out + ".tmp.npz", out)
+    if 0 <= base < len(meshes) and k > 0:
+        try:
+            b = spectral_basis(base_op, k)
+        except Exception:  # (too few vertices...) the matching builds it and says why
+            return 0
+        np.savez(f"{outputs}_basis.tmp.npz", key=np.array(mesh_key(meshes[base])), evals=b.eigenvalues,
+                 evecs=b.eigenvectors)
+        os.replace(f"{outputs}_basis.tmp.npz", f"{outputs}_basis.npz")
     return 0
+
+
+def core_free() -> bool:
+    """True when the 1-minute load average leaves a CPU free (os.getloadavg; False where it
+    does not exist). A worker process beside the main one pays only then: on a loaded machine
+    (cat/lion `python -m core match`, load 11-14 on 2 cores) B's worker made the run slower,
+    9.7 / 9.7 / 10.9 -> 12.0 / 12.2 / 10.7 s wall, 6.3-7.0 -> 7.0-8.0 s of CPU (alternated)."""
+    try:
+        return os.getloadavg()[0] <= (os.cpu_count() or 1) - 1
+    except (AttributeError, OSError):
+        return False
+
+
+PREFETCH_PATIENCE_S = 0.5  # python -m core match waits at most this long for B's worker (module DirectoryPrefetch)
 
 
 class DirectoryPrefetch:
     """The Laplace operators of a directory's meshes built in a worker process from the start
     of a command (`python -m core match`: B's files are read and their operators built
-    there while this process imports, reads A and builds A's; `meshes()` hands over the
-    arrays the worker read, so B is read once). `into(cache, meshes)` waits for the worker and stores the operator of every mesh whose content the
+    there while this process reads A and builds A's; `meshes(0)` hands over the arrays the
+    worker has read if it has, else B is read here). `into(cache, meshes)` waits for the worker and stores the operator of every mesh whose content the
     worker read too (same code, same arrays: the same operator bit for bit; matched by
     mesh_key, so a file changed meanwhile is simply built here). Meshes above max_vertices
     (matched on proxies, core.proxy) get nothing. start returns None where a worker cannot
@@ -149,8 +176,13 @@ class DirectoryPrefetch:
         self.proc, self._tmp = proc, tmp
 
     @classmethod
-    def start(cls, directory: str, kind: str, max_vertices: int):
+    def start(cls, directory: str, kind: str, max_vertices: int, basis: tuple[int, int] | None = None):
+        """basis (index, k): the worker also builds the first k eigenpairs of that mesh (the
+        matching's first base shape), after the operators. Unless SHAPECOLL_WORKERS asks for
+        workers, none is started while no CPU is free (core_free)."""
         if worker_count() < 2 or not _usable_python() or not os.path.isdir(directory):
+            return None
+        if not os.environ.get("SHAPECOLL_WORKERS", "").strip() and not core_free():
             return None
         tmp = tempfile.TemporaryDirectory(prefix="shapecoll_dir_ops_")
         env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
@@ -160,7 +192,7 @@ class DirectoryPrefetch:
             with open(Path(tmp.name) / "stderr.txt", "wb") as err:
                 proc = subprocess.Popen([sys.executable, "-c", _DIRECTORY_BOOTSTRAP, str(Path(__file__).resolve().parent),
                                          os.path.abspath(directory), str(Path(tmp.name) / "op"), kind,
-                                         str(int(max_vertices))],
+                                         str(int(max_vertices))] + [str(int(x)) for x in (basis or (-1, 0))],
                                         env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, **kw)
         except OSError:
             tmp.cleanup()
@@ -190,8 +222,10 @@ class DirectoryPrefetch:
         self._tmp.cleanup()
 
     def into(self, cache, meshes, timeout: float = 600.0) -> int:
-        """Wait for the worker (at most timeout s) and store in `cache` the operators of the
-        `meshes` it built (the wait counts in cache.stats["laplacian_s"]); how many."""
+        """Wait for the worker (at most timeout s), store in `cache` the operators of the
+        `meshes` it has built by then, and the eigenbasis it was asked for if it is built, then
+        stop the worker (what it has not built, the matching builds; the wait counts in
+        cache.stats["laplacian_s"]); how many operators."""
         from .laplacian import mesh_key
 
         t0 = time.perf_counter()
@@ -200,18 +234,27 @@ class DirectoryPrefetch:
             try:
                 self.proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
-                return 0
-            if self.proc.returncode != 0:
+                pass  # what it has written is complete (each file written, then renamed)
+            if self.proc.returncode not in (None, 0):
                 return 0
             by_key = {mesh_key(m): m for m in meshes}
             for out in sorted(Path(self._tmp.name).glob("op_*.npz")):
-                if out.name.endswith(".tmp.npz") or out.name == "op_meshes.npz":
+                if out.name.endswith(".tmp.npz") or out.name in ("op_meshes.npz", "op_basis.npz"):
                     continue
                 with np.load(out) as z:
                     mesh = by_key.get(str(z["key"]))
                     if mesh is not None:
                         cache.store(mesh, unpack(z))
                         stored += 1
+            basis = Path(self._tmp.name) / "op_basis.npz"
+            if basis.is_file():
+                from .laplacian import SpectralBasis
+
+                with np.load(basis) as z:
+                    mesh = by_key.get(str(z["key"]))
+                    if mesh is not None:
+                        op = cache.operator(mesh)  # stored just above (the basis is of that operator)
+                        cache.store(mesh, op, SpectralBasis(z["evals"], z["evecs"], op))
             return stored
         finally:
             self.cancel()

@@ -100,17 +100,18 @@ def test_shares_give_the_late_starting_workers_less():
 def test_a_directory_prefetch_stores_the_operators_built_here(tmp_path, monkeypatch):
     """DirectoryPrefetch (python -m core match's B side): the worker reads the directory as
     read_collection does (the same arrays, handed over by meshes()) and its operators are the
-    ones built here, bit for bit; a mesh it did
+    ones built here, bit for bit, as is the eigenbasis asked for; a mesh it did
     not read (content changed) is not given one; above max_vertices it builds nothing."""
     from core.collection import read_collection
     from core.mesh import write_obj
+    from core.spectral import spectral_basis
 
     monkeypatch.setenv("SHAPECOLL_WORKERS", "2")
     ms = meshes(3)
     for i, m in enumerate(ms):
         write_obj(tmp_path / f"s{i}.obj", m)
     col = read_collection(tmp_path)
-    pre = operator_pool.DirectoryPrefetch.start(str(tmp_path), "auto", 10 ** 6)
+    pre = operator_pool.DirectoryPrefetch.start(str(tmp_path), "auto", 10 ** 6, basis=(1, 6))
     assert pre is not None
     arrays = pre.meshes()
     assert len(arrays) == 3 and all(np.array_equal(v, m.vertices) and np.array_equal(f, m.faces)
@@ -124,6 +125,11 @@ def test_a_directory_prefetch_stores_the_operators_built_here(tmp_path, monkeypa
     for m in col.shapes[1:]:
         assert same(cache.operator(m), operator_pool.laplace_operator(m, kind="auto"))
     assert cache.stats["laplacian_n"] == 2  # found in the cache, not rebuilt
+    assert cache.has_basis(col.shapes[1], 6) and not cache.has_basis(col.shapes[2], 6)
+    want = spectral_basis(operator_pool.laplace_operator(col.shapes[1], kind="auto"), 6)
+    got = cache.basis(col.shapes[1], 6)
+    assert np.array_equal(got.eigenvalues, want.eigenvalues) and np.array_equal(got.eigenvectors, want.eigenvectors)
+    assert cache.stats["eigenbasis_n"] == 0
     small = operator_pool.DirectoryPrefetch.start(str(tmp_path), "auto", ms[0].n_vertices - 1)
     assert small.into(SpectralCache("auto"), col.shapes) == 0
     monkeypatch.setenv("SHAPECOLL_WORKERS", "1")
