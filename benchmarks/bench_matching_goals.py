@@ -3,7 +3,7 @@
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_matching_goals.py
         [--goals remeshed unchanged mixamo partial extra operators determined timing]
         [--sets cat_lion ict12 ...] [--pairs N] [--shuffle] [--shard I/K] [--work DIR] [--cache-dir DIR]
-        [--mixamo-npz FILE] [--json FILE] [--pair-log FILE]
+        [--mixamo-npz FILE] [--json FILE] [--pair-log FILE [--share-log]]
 
 Goals (../shared/data; a goal whose data is absent is skipped with a line saying so):
 - remeshed: every initial base pair of the independently remeshed sets (evaluation.datasets.
@@ -26,7 +26,9 @@ Runs use certify=False except timing (the CLI's default). Eigenbases can be kept
 with it the shape differences per base and the rounds' alignments per base pair (core.round_memo,
 bit-identical results), so it costs ~n bases + n^2 first rounds. --shuffle runs the pairs in a
 seeded random order (a sweep stopped early has run a uniform sample), --shard I/K the I-th of K
-interleaved shares (K processes run every pair), --pair-log appends one JSON line per pair.
+interleaved shares (K processes run every pair), --pair-log appends one JSON line per pair;
+--share-log skips the pairs that log has run or a live process has claimed there, and claims
+each pair before running it (a resumed sweep; several processes on one log share one sweep).
 
 Measured 2026-12-16 (commit 41db5a6, OMP_NUM_THREADS=1, 2 shared cores at load 5-9 unless said):
 remeshed cat_lion 100/100, cat_lion_turned 100/100, ict12 144/144, ict12_turned 144/144, ict20
@@ -88,6 +90,32 @@ def goal(name: str, measured: str, target: str, met: bool | None, **extra) -> No
 
 
 PAIR_LOG = None  # --pair-log: one JSON line per initial pair run (what a killed sweep leaves)
+SHARE_LOG = False  # --share-log: skip the pairs --pair-log holds, claim each pair there first
+
+
+def _claim(label: str, base) -> bool:
+    """With --share-log: False when --pair-log has a result for (label, base) or a claim of
+    it by a live process; else append this process's claim and return True. Several
+    processes given the same --pair-log so share one sweep (a killed one's claims lapse)."""
+    import fcntl
+
+    pair = [int(x) for x in base]
+    with open(PAIR_LOG, "a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        f.seek(0)
+        for line in f:
+            r = json.loads(line) if line.strip() else {}
+            if r.get("set") != label or r.get("initial") != pair:
+                continue
+            if "accuracy" in r:
+                return False
+            try:
+                os.kill(int(r["claim"]), 0)
+                return False  # claimed by a live process
+            except OSError:
+                pass
+        f.write(json.dumps({"set": label, "initial": pair, "claim": os.getpid()}) + "\n")
+        return True
 
 
 def sweep(A: Collection, B: Collection, partner: np.ndarray, pairs, cache: SpectralCache,
@@ -99,6 +127,8 @@ def sweep(A: Collection, B: Collection, partner: np.ndarray, pairs, cache: Spect
     accs, fails, weights = [], [], []
     t0 = time.perf_counter()
     for base in pairs:
+        if SHARE_LOG and not _claim(label, base):
+            continue
         t1 = time.perf_counter()
         r = match(A, B, settings, cache=cache, initial_base=base, certify=False)
         acc = float(np.mean([partner[a] == b for a, b in r.matches]))
@@ -115,7 +145,7 @@ def sweep(A: Collection, B: Collection, partner: np.ndarray, pairs, cache: Spect
             print(f"  {label} initial {base}: {acc:.3f}, wrong {[(a, b) for a, b in r.matches if partner[a] != b]}",
                   flush=True)
     kinds = sorted({k for w in weights for k in w})
-    return {"pairs": len(accs), "all_right": int(np.sum(np.array(accs) == 1.0)), "mean": float(np.mean(accs)),
+    return {"pairs": len(accs), "all_right": int(np.sum(np.array(accs) == 1.0)), "mean": float(np.mean(accs or [np.nan])),
             "failures": fails, "seconds": time.perf_counter() - t0,
             "mean_weights": {k: float(np.mean([w.get(k, 0.0) for w in weights])) for k in kinds}}
 
@@ -148,7 +178,7 @@ def remeshed(args) -> None:
         except datasets.MissingData as exc:
             print(f"remeshed {name}: skipped: {exc}")
             continue
-        s = sweep(A, B, np.arange(len(A)), _pairs(len(A), args), _cache(args), label=name)
+        s = sweep(A, B, np.arange(len(A)), _pairs(len(A), args), _cache(args), label=f"remeshed {name}")
         _report_sweep(f"remeshed {name}", s)
 
 
@@ -162,7 +192,7 @@ def unchanged(args) -> None:
         except datasets.MissingData as exc:
             print(f"unchanged {name}: skipped: {exc}")
             continue
-        s = sweep(A, B, np.arange(len(A)), _pairs(len(A), args), _cache(args), label=name)
+        s = sweep(A, B, np.arange(len(A)), _pairs(len(A), args), _cache(args), label=f"unchanged {name}")
         _report_sweep(f"unchanged {name}", s)
 
 
@@ -319,6 +349,8 @@ def main() -> int:
     ap.add_argument("--shuffle", action="store_true", help="initial pairs in a seeded random order")
     ap.add_argument("--shard", default=None, metavar="I/K", help="only the I-th of K interleaved shares of the pairs")
     ap.add_argument("--pair-log", default=None, help="append one JSON line per initial pair run here")
+    ap.add_argument("--share-log", action="store_true",
+                    help="skip pairs --pair-log has run or a live process has claimed (resume, or share a sweep)")
     ap.add_argument("--work", default=str(Path(tempfile.gettempdir()) / "shapecoll_remeshed"),
                     help="where the remeshed sets are made and kept")
     ap.add_argument("--cache-dir", default=None, help="keep eigenbases on disk here")
@@ -327,8 +359,9 @@ def main() -> int:
     ap.add_argument("--timing-runs", type=int, default=3)
     ap.add_argument("--json", default=None, help="write every measured goal here")
     args = ap.parse_args()
-    global PAIR_LOG
+    global PAIR_LOG, SHARE_LOG
     PAIR_LOG = args.pair_log
+    SHARE_LOG = args.share_log and bool(PAIR_LOG)
     print(f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')} load average {os.getloadavg()[0]:.2f}; "
           f"pairs {'all' if args.pairs is None else args.pairs}", flush=True)
     for g in args.goals:
