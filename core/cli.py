@@ -38,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
+    from . import solver_import
+    solver_import.DEFER_SCIPY = True  # this process runs only our code (core.solver_import)
     try:
         return int(args.func(args) or 0)
     except ShapeCollError as exc:

@@ -10,6 +10,13 @@ function on their first call (so a convolution atom still works), and only while
 imported: scipy.signal / scipy.stats not yet imported are put in sys.modules as stand-ins
 for the duration of that import and removed after it, so any later `import scipy.signal`
 (here or in Blender) gets the real module. Modules already imported are used as they are.
+
+The stand-ins are used only where DEFER_SCIPY is set, which `python -m core` (core.cli) does:
+that process runs nothing but our code. Inside Blender other add-ons share the interpreter,
+and one importing scipy.signal on another thread during the window would get the stand-in,
+so there cvxpy is imported as it is. If cvxpy's import fails with the stand-ins (a cvxpy
+taking other names from these modules), the partial import is discarded and cvxpy is
+imported as it is.
 """
 from __future__ import annotations
 
@@ -21,6 +28,7 @@ import types
 # the names cvxpy's import takes from these modules (cvxpy 1.7)
 DEFERRED = {"scipy.signal": ("convolve", "fftconvolve"), "scipy.stats": ("entropy",)}
 _lock = threading.Lock()
+DEFER_SCIPY = False  # set by core.cli (module docstring)
 
 
 def _deferred(module: str, name: str):
@@ -38,6 +46,9 @@ def cvxpy():
     if mod is not None and getattr(mod, "Problem", None) is not None:
         return mod
     with _lock:
+        if not DEFER_SCIPY:
+            import cvxpy as cp
+            return cp
         placed = []
         try:
             for module, names in DEFERRED.items():
@@ -47,11 +58,18 @@ def cvxpy():
                         setattr(stand_in, name, _deferred(module, name))
                     sys.modules[module] = stand_in
                     placed.append((module, stand_in))
-            import cvxpy as cp
+            try:
+                import cvxpy as cp
+            except ImportError:
+                for name in [m for m in sys.modules if m == "cvxpy" or m.startswith("cvxpy.")]:
+                    del sys.modules[name]
+                cp = None
         finally:
             for module, stand_in in placed:
                 if sys.modules.get(module) is stand_in:
                     del sys.modules[module]
+        if cp is None:  # with the real scipy.signal / scipy.stats
+            import cvxpy as cp
     return cp
 
 

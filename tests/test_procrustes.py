@@ -101,8 +101,10 @@ def test_a_stalling_one_block_sdp_falls_back_to_columns_and_says_so():
 _SOLVER_IMPORT_PROBE = r"""
 import json, sys
 import numpy as np
-from core.solver_import import cvxpy
-cp = cvxpy()
+import core.solver_import as si
+inside = si.DEFER_SCIPY
+si.DEFER_SCIPY = True  # as python -m core sets it
+cp = si.cvxpy()
 during = sorted(m for m in ("scipy.signal", "scipy.stats") if m in sys.modules)
 x = cp.Variable(2)
 prob = cp.Problem(cp.Minimize(cp.sum_squares(x - np.array([1.0, 2.0]))), [x >= 0])
@@ -112,7 +114,7 @@ import cvxpy.lin_ops.tree_mat as tm
 conv = cb.convolve(np.array([1.0, 2.0]), np.array([1.0, -1.0]))  # the deferred wrappers call scipy's
 conv2 = tm.fftconvolve(np.array([1.0, 2.0]), np.array([1.0, -1.0]))
 import scipy.signal
-print(json.dumps({"during": during, "x": list(map(float, x.value)), "conv": np.ravel(conv).tolist(), "conv2": np.ravel(conv2).tolist(),
+print(json.dumps({"inside": inside, "during": during, "x": list(map(float, x.value)), "conv": np.ravel(conv).tolist(), "conv2": np.ravel(conv2).tolist(),
                   "real": hasattr(scipy.signal, "butter")}))
 """
 
@@ -130,6 +132,7 @@ def test_cvxpy_imported_without_scipy_signal_and_stats_still_solves():
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["inside"] is False  # the default (Blender, Python callers): cvxpy imported as it is
     assert res["during"] == []
     np.testing.assert_allclose(res["x"], [1.0, 2.0], atol=1e-5)
     np.testing.assert_allclose(res["conv"], [1.0, 1.0, -2.0], atol=1e-12)
@@ -164,3 +167,28 @@ def test_refine_starts_is_refine_bit_for_bit():
             assert got[0] == want[0] and np.array_equal(got[1], want[1]) and np.array_equal(got[2], want[2])
             compared += 1
     assert compared > 1000
+
+
+_SOLVER_IMPORT_FALLBACK_PROBE = r"""
+import json, sys
+import core.solver_import as si
+si.DEFER_SCIPY = True
+si.DEFERRED = {"scipy.signal": ("convolve",), "scipy.stats": ()}  # fftconvolve and entropy missing
+cp = si.cvxpy()
+import scipy.signal, scipy.stats
+print(json.dumps({"problem": hasattr(cp, "Problem"), "real": hasattr(scipy.signal, "butter") and hasattr(scipy.stats, "norm")}))
+"""
+
+
+def test_cvxpy_import_falls_back_when_stand_ins_lack_a_name():
+    """core.solver_import: if cvxpy's import needs a name the stand-ins do not carry, the
+    partial import is discarded and cvxpy is imported with the real scipy modules."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = subprocess.run([sys.executable, "-c", _SOLVER_IMPORT_FALLBACK_PROBE], cwd=Path(__file__).resolve().parents[1],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"problem": True, "real": True}
