@@ -46,10 +46,17 @@ all right); extra_shapes draws 0-2 as before (1.00, 0.95, 0.95; the gate never f
 determined and refusal met. Soldier -> Michelle (not a goal of this script;
 tests/test_matching_characters.py): 10/12, was 6/12.
 
-Measured 2026-12-18 afternoon with core.shape_difference.finite_k2 (shapes meshed unlike their
-base get the finite functional map; shared triangulations are computed as before), load 9-14,
-initial pairs in a seeded uniform order, as many as the session allowed: every initial base pair of a seeded uniform sample gave all right: ict20 228/228 (of 400), ict20_turned 50/50, ict12 51/51, ict12_turned 50/50, cat_lion 50/50, cat_lion_turned 50/50 (load 5-14, 2026-12-18 afternoon, each operator's weight: extrinsic ~0.93, conformal ~0.06, area ~0.01 on ICT 20; the every-pair sweep of benchmarks/bench_matching_goals.py --goals remeshed could not finish at this load; the sample: all pairs in a seeded random order, as many as finished, the same match_collections calls); at 847ca23, --pairs 8, load ~7: unchanged cat_lion 8/8, ict20
-8/8; extra_shapes draws 0 and 1 1.00, 0.95 (as before).
+Measured 2026-12-18 afternoon with core.shape_difference.finite_k2 (shapes meshed unlike their base
+get the finite functional map; shared triangulations are computed as before): every initial base
+pair (all n^2, 2026-12-18 evening; main e6ebc42 with core.round_memo and 9a74b64: on the 13 + 13 ICT
+20 pairs both ran, the same accuracy and alignment error to the last bit; OMP_NUM_THREADS=1, nice
+10, load 9-15, up to 7 processes sharing --pair-log with --share-log): remeshed cat_lion 100/100,
+cat_lion_turned 100/100, ict12 144/144, ict12_turned 144/144, ict20 400/400, ict20_turned 400/400
+(mean weights extrinsic 0.93, conformal 0.07, area 0.00 on ICT 20; alignment error 0.071-0.082, the
+turned sets the same as the unturned); unchanged cat_lion 100/100, ict20 400/400; mixamo X Bot / Y
+Bot on the 4000-vertex proxies 144/144 (extrinsic alone weighs, alignment error 0.035-0.038; the
+6000-vertex proxies of e6ebc42: 52/52 of a seeded uniform sample).
+At 847ca23, load ~7: extra_shapes draws 0 and 1 1.00, 0.95 (as before).
 """
 from __future__ import annotations
 
