@@ -55,7 +55,10 @@ cat_lion_turned 100/100, ict12 144/144, ict12_turned 144/144, ict20 400/400, ict
 (mean weights extrinsic 0.93, conformal 0.07, area 0.00 on ICT 20; alignment error 0.071-0.082, the
 turned sets the same as the unturned); unchanged cat_lion 100/100, ict20 400/400; mixamo X Bot / Y
 Bot on the 4000-vertex proxies 144/144 (extrinsic alone weighs, alignment error 0.035-0.038; the
-6000-vertex proxies of e6ebc42: 52/52 of a seeded uniform sample).
+6000-vertex proxies of e6ebc42: 52/52 of a seeded uniform sample). Each set again in one process at
+134c1ca (eigenbases from --cache-dir, load 0.6-3.5): the same, in 318 s (remeshed ict20; 319 s of
+CPU), 345 (ict20_turned), 26 / 25 (ict12, turned), 21 / 20 (cat_lion, turned), 13 / 313 (unchanged
+cat_lion, ict20), 174 s (mixamo proxies).
 At 847ca23, load ~7: extra_shapes draws 0 and 1 1.00, 0.95 (as before).
 """
 from __future__ import annotations
