@@ -168,14 +168,24 @@ class SpectralCache:
             self._bases[key] = SpectralBasis(basis.eigenvalues, basis.eigenvectors, self._ops[key])
 
     def _keep(self, key: str, b: SpectralBasis) -> None:
-        """Cache a freshly computed basis (and write it to the directory, if any)."""
+        """Cache a freshly computed basis (and write it to the directory, if any: to a
+        temporary file renamed into place, so a process reading the directory meanwhile
+        never sees a half-written file)."""
         import os
+        import tempfile
 
         self._bases[key] = b
         if self.directory:
             os.makedirs(self.directory, exist_ok=True)
-            np.savez(os.path.join(self.directory, f"{key}_{self.kind}.npz"),
-                     eigenvalues=b.eigenvalues, eigenvectors=b.eigenvectors)
+            fd, tmp = tempfile.mkstemp(suffix=".npz.part", dir=self.directory)
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    np.savez(f, eigenvalues=b.eigenvalues, eigenvectors=b.eigenvectors)
+                os.replace(tmp, os.path.join(self.directory, f"{key}_{self.kind}.npz"))
+            except BaseException:
+                if os.path.exists(tmp):
+                    os.remove(tmp)
+                raise
 
     def bases(self, meshes, k: int) -> None:
         """Build the missing eigenbases (k functions) of `meshes` side by side, one thread

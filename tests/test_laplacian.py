@@ -99,6 +99,22 @@ def test_cache_slices_larger_basis():
     assert np.allclose(b10.eigenvalues, b20.eigenvalues[:10])
 
 
+def test_cache_directory_round_trip_leaves_only_whole_files(tmp_path):
+    """SpectralCache(directory=): a basis written by one cache is read back by another
+    bit for bit (no eigensolve), and only the final .npz is left in the directory (written
+    to a temporary file and renamed, so concurrent readers never see a partial file)."""
+    v, f = icosphere(2)
+    m = Mesh(v * [1.0, 1.2, 0.9], f, name="s")
+    first = SpectralCache(directory=str(tmp_path))
+    b = first.basis(m, 12)
+    files = sorted(p.name for p in tmp_path.iterdir())
+    assert len(files) == 1 and files[0].endswith(".npz")
+    second = SpectralCache(directory=str(tmp_path))
+    r = second.basis(Mesh(v * [1.0, 1.2, 0.9], f, name="same content"), 12)
+    assert second.stats["eigenbasis_disk_hits"] == 1 and second.stats["eigenbasis_n"] == 0
+    assert np.array_equal(r.eigenvalues, b.eigenvalues) and np.array_equal(r.eigenvectors, b.eigenvectors)
+
+
 def test_cache_builds_two_bases_side_by_side_as_one_by_one():
     """SpectralCache.bases (threads) stores the very arrays basis() builds one at a time."""
     v, f = icosphere(3)
