@@ -162,12 +162,14 @@ def initial_base_pair(settings: MethodSettings, n_a: int, n_b: int) -> tuple[int
 def match_collections(A: Collection, B: Collection, settings: MethodSettings | None = None, *,
                       cache: SpectralCache | None = None, progress=None,
                       initial_base: tuple[int, int] | None = None, certify: bool = True,
-                      reselect: bool = True, on_base=None) -> MatchResult:
+                      reselect: bool = True, on_base=None, align=None) -> MatchResult:
     """Match the shapes of A (source) and B (target); see the module docstring.
 
     initial_base (a, b): the first base pair; None picks one at random with settings.seed.
     certify: solve the PM-SDP relaxation on the final round (lower bound + gap, and its
     solution seeds the rounding); the rounds before it use multi-start rounding only.
+    align: a stand-in for align_embeddings (same arguments and result; evaluation.matching_eval's
+    fixed-embedding pipelines); with it no round is memoized or taken from the memo.
     reselect: False keeps initial_base for the one round (a base pair known to correspond:
     the rest poses of generated rig poses, core.rig_pose_pairs).
     progress(stage, fraction) is called during long steps and may raise Cancelled.
@@ -242,7 +244,10 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         for kind in kinds:
             report(progress, "alignment", it / (MAX_BASE_ITERATIONS + MAX_PROBES))
             # align_embeddings(small, large, kind, beta, certify=False, nulls=nulls, bases=bases), memoized
-            als[kind] = memo.align(*keys, small, large, kind, settings.beta, nulls, bases)
+            if align is None:
+                als[kind] = memo.align(*keys, small, large, kind, settings.beta, nulls, bases)
+            else:
+                als[kind] = align(small, large, kind, settings.beta, certify=False, nulls=nulls, bases=bases)
         chosen = combine_alignments(als, nulls) if len(kinds) > 1 else als[kinds[0]]
         timings["alignment"] += time.perf_counter() - t0
         rounds.append((base, chosen, als))

@@ -5,7 +5,7 @@ shape of A (-1: none). Accuracy is the share of A's shapes matched to their part
 (A is the smaller collection, or both have the same size).
 
 The fixed-dimension pipeline (`match_fixed`) runs core.matching.match_collections with
-its embedding + alignment step (core.matching.align_embeddings) replaced for the call:
+its embedding + alignment step (core.matching.align_embeddings) replaced (its align=):
 the (operator, distance) combination and the embedding dimension are given instead of
 chosen, built from core.embedding / core.procrustes / core.shape_difference; MDS,
 unit-RMS scaling, multi-start Procrustes rounding (no SDP certificate) as in core. The
@@ -13,7 +13,6 @@ base pair re-selection loop stays core's own, whatever rule it has at the time.
 """
 from __future__ import annotations
 
-import contextlib
 import os
 import sys
 import time
@@ -224,18 +223,6 @@ class EmbeddingCache:
         return self._emb[key][1:]
 
 
-@contextlib.contextmanager
-def _alignment_replaced(fn):
-    """core.matching.align_embeddings replaced by fn while inside (match_collections looks
-    it up at call time), so the base re-selection loop is core's own, unchanged."""
-    orig = core_matching.align_embeddings
-    core_matching.align_embeddings = fn
-    try:
-        yield
-    finally:
-        core_matching.align_embeddings = orig
-
-
 def match_fixed(emb: EmbeddingCache, initial_base: tuple[int, int], combination: str,
                 dimension: int | None, beta: float = 0.95) -> FixedRun:
     """Match emb's A and B (same size) with `combination` at a fixed embedding `dimension`
@@ -265,9 +252,8 @@ def match_fixed(emb: EmbeddingCache, initial_base: tuple[int, int], combination:
 
     settings = MethodSettings(**{**emb.settings.to_dict(), "inner_product": COMBINATIONS[combination][0],
                                  "beta": beta})
-    with _alignment_replaced(align):
-        r = core_matching.match_collections(A, B, settings, cache=emb.cache, initial_base=initial_base,
-                                            certify=False)
+    r = core_matching.match_collections(A, B, settings, cache=emb.cache, initial_base=initial_base,
+                                        certify=False, align=align)
     first = [(i, int(calls[0][0].assignment[i])) for i in range(len(A))]
     return FixedRun(list(r.matches), tuple(r.base_pair), float(r.alignment_error), int(r.dimension),
                     [tuple(h) for h in r.base_history], first, [c[1] for c in calls])
