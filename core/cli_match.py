@@ -34,6 +34,7 @@ from .outputs import check_output_dir
 from .pipeline import captured_warnings, run_pipeline
 from .progress import StderrProgress
 from .settings import INNER_PRODUCTS, MethodSettings
+from .threads import in_background
 
 
 def register(subparsers) -> None:
@@ -89,7 +90,8 @@ def run(args) -> int:
                 a_basis = None
                 if first is not None and first[0] < len(A):  # the first base's eigenbasis (GIL-free) on a
                     cache.operator(A.shapes[first[0]])      # thread beside the other Laplacians (GIL-bound)
-                    a_basis = _on_thread(cache.basis, A.shapes[first[0]], int(settings.k1))
+                    a_basis = in_background(cache.basis, A.shapes[first[0]], int(settings.k1),
+                                            name="shapecoll-first-basis")
                 try:
                     cache.operators(A.shapes, progress)
                 finally:
@@ -128,18 +130,3 @@ def run(args) -> int:
     write_results(out_dir, payload, maps)
     return 0
 
-
-def _on_thread(fn, *args):
-    """A started thread running fn(*args); its exception, if any, is dropped (the matching
-    computes the same thing again and raises it there)."""
-    import threading
-
-    def run():
-        try:
-            fn(*args)
-        except Exception:
-            pass
-
-    t = threading.Thread(target=run, name="shapecoll-first-basis", daemon=True)
-    t.start()
-    return t

@@ -126,13 +126,11 @@ def _both_motions(A: Collection, B: Collection, use, base_pair, cache: dict | No
     """(cached_motion of A, of B) for the pairs `use`: B's in a second thread while this one
     does A's (numpy's batched SVD and scipy's sparse products release the GIL, so on two
     free cores the two take about the time of one; the same numbers either way)."""
-    from concurrent.futures import ThreadPoolExecutor
+    from .threads import side_by_side
 
     ia, ib = base_pair
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        fb = pool.submit(cached_motion, B, [b for _, b in use], ib, cache)
-        ma = cached_motion(A, [a for a, _ in use], ia, cache)
-        return ma, fb.result()
+    return side_by_side(lambda: cached_motion(A, [a for a, _ in use], ia, cache),
+                        lambda: cached_motion(B, [b for _, b in use], ib, cache))
 
 
 def correspondence_guides(A: Collection, B: Collection, pairs, base_pair, mass_A: np.ndarray,

@@ -57,6 +57,7 @@ from .selection import NullCache, SelectionScore, gated
 from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, shape_differences
 from .solver_import import prefetch as prefetch_solver
+from .threads import side_by_side
 
 MAX_BASE_ITERATIONS = 6
 MAX_PROBES = 2  # when re-selection stalls, probes of the next-closest matched pair
@@ -216,12 +217,12 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         return d
 
     def both_diffs(base: tuple[int, int]) -> tuple[ShapeDifferences, ShapeDifferences]:
-        """diffs of A and of B under the base pair, B's on a worker thread (_side_by_side)."""
+        """diffs of A and of B under the base pair, B's on a worker thread (core.threads.side_by_side)."""
         t0 = time.perf_counter()
         if col_keys[0] == col_keys[1] and base[0] == base[1]:  # one and the same computation
             out = diffs(0, base[0]), diffs(1, base[1])
         else:
-            out = _side_by_side(lambda: diffs(0, base[0]), lambda: diffs(1, base[1]))
+            out = side_by_side(lambda: diffs(0, base[0]), lambda: diffs(1, base[1]))
         timings["shape_differences"] += time.perf_counter() - t0
         return out
 
@@ -319,19 +320,6 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         selection_scores={k: al.selection_score() for k, al in als.items()}, determined=determined, notes=notes,
         inner_product_weights=dict(chosen.weights),
     )
-
-
-def _side_by_side(first, second):
-    """(first(), second()), second on a worker thread while first runs here: the shape
-    differences of the two collections are independent, and numpy / scipy release the GIL in
-    their products (the same arrays as computed one after the other). An exception of
-    either (a cancel raised by progress) is raised here once both have ended."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="shapecoll-differences") as pool:
-        later = pool.submit(second)
-        out = first()
-        return out, later.result()
 
 
 def _certify(chosen: Alignment) -> None:

@@ -80,13 +80,6 @@ def prefetch() -> threading.Thread | None:
     mod = sys.modules.get("cvxpy")
     if mod is not None and getattr(mod, "Problem", None) is not None:
         return None
+    from .threads import in_background
 
-    def load():
-        try:
-            cvxpy()
-        except Exception:  # pragma: no cover - the certificate's own import reports it
-            pass
-
-    t = threading.Thread(target=load, name="shapecoll-import-cvxpy", daemon=True)
-    t.start()
-    return t
+    return in_background(cvxpy, name="shapecoll-import-cvxpy")  # its failure: the certificate's import reports it

@@ -5,10 +5,14 @@ or chunked, each piece's answers independent of the others: the same numbers in 
 run on several cores at once. THREADS: os.cpu_count() up to MAX_THREADS, or the environment
 variable SHAPECOLL_THREADS (1: everything in the calling thread). On a loaded machine the
 threads only share its cores; the answers are the same either way.
+
+side_by_side(first, second) runs two independent computations at once (always a second
+thread); in_background(fn, *args) starts one whose result nobody waits for (a warm-up).
 """
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 MAX_THREADS = 4
@@ -29,3 +33,28 @@ def each(fn, items) -> list:
         return [fn(x) for x in items]
     with ThreadPoolExecutor(max_workers=n) as pool:
         return list(pool.map(fn, items))
+
+
+def side_by_side(first, second):
+    """(first(), second()), second on a worker thread while first runs here (the two are
+    independent: the same results as one after the other). An exception of either (a cancel
+    raised by progress) is raised here once both have ended."""
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="shapecoll-side") as pool:
+        later = pool.submit(second)
+        out = first()
+        return out, later.result()
+
+
+def in_background(fn, *args, name: str = "shapecoll-background") -> threading.Thread:
+    """A started daemon thread running fn(*args), whose exception, if any, is dropped: a
+    warm-up (an import, a cached eigenbasis) that the caller's own later call repeats and
+    reports if it fails."""
+    def run():
+        try:
+            fn(*args)
+        except Exception:
+            pass
+
+    t = threading.Thread(target=run, name=name, daemon=True)
+    t.start()
+    return t
