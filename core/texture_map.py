@@ -88,6 +88,13 @@ def _pieces(n: int, faces: np.ndarray) -> np.ndarray:
     return csgraph.connected_components(g, directed=False)[1]
 
 
+def _welded_pieces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n,) connected piece of every vertex after welding vertices at one position
+    (_weld: a seam split by the UV import does not cut a piece)."""
+    lab = _weld(vertices)
+    return _pieces(int(lab.max()) + 1, lab[faces])[lab]
+
+
 def _similarity(X: np.ndarray, Y: np.ndarray, w: np.ndarray):
     """(s, R, t) minimizing sum w |s R x + t - y|^2 (Umeyama; R proper)."""
     w = w / max(w.sum(), 1e-300)
@@ -180,8 +187,7 @@ def hidden_triangles(source_vertices, source_faces, source_uvs, source_islands=N
     uv = np.asarray(source_uvs, float)
     isl = np.asarray(uv_islands(sf, uv, sv) if source_islands is None else source_islands).ravel()
     if pieces is None:
-        lab = _weld(sv)
-        pieces = _pieces(int(lab.max()) + 1, lab[sf])[lab][sf[:, 0]]
+        pieces = _welded_pieces(sv, sf)[sf[:, 0]]
     q = sv[sf]
     a3 = 0.5 * np.linalg.norm(np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]), axis=1)
     e, f = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
@@ -226,8 +232,7 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     q0 = tv[tf]
     t_area = 0.5 * np.linalg.norm(np.cross(q0[:, 1] - q0[:, 0], q0[:, 2] - q0[:, 0]), axis=1)
     # the source's pieces (per vertex, per triangle): hidden_triangles' and the ownership below
-    s_lab = _weld(sv)
-    s_piece = _pieces(int(s_lab.max()) + 1, s_lab[sf])[s_lab]
+    s_piece = _welded_pieces(sv, sf)
     tri_piece = s_piece[sf[:, 0]]
     if hidden is not None:
         hidden = np.asarray(hidden, bool).ravel()
