@@ -8,6 +8,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from . import threads
+
+
+CHUNK = 4096  # fewest target faces in a piece of work handed to a thread (core.threads.spans)
+
 
 def _local_patches(face_ref_tri, centroid, radius, tri_centroid, tri_radius, adjacency, needed, max_rings=64):
     """Sparse (n_faces, mA) 0/1 patch per target face: source triangles reachable from the
@@ -18,7 +23,31 @@ def _local_patches(face_ref_tri, centroid, radius, tri_centroid, tri_radius, adj
     Ring k + 1 is the ring-k patch plus the neighbours (within the ball) of the triangles
     that joined at ring k (the neighbours of older ones are already in or outside the ball);
     ring 1 is the reference triangle's neighbours within the ball (it may not hold the
-    reference triangle itself). The result is canonical (sorted indices)."""
+    reference triangle itself). The result is canonical (sorted indices).
+
+    A face's patch is its own: the faces are handled in one chunk per thread of core.threads
+    (at least CHUNK faces each; sparse products and array loops release the GIL), the rows stacked."""
+    n = len(face_ref_tri)
+    nf, nt = (np.asarray(x, np.int64) for x in needed)
+    cuts = threads.spans(n, CHUNK)
+    if len(cuts) == 1:
+        return _patch_rows(face_ref_tri, centroid, radius, tri_centroid, tri_radius, adjacency, (nf, nt), max_rings)
+    order = np.argsort(nf, kind="stable")
+    nf, nt = nf[order], nt[order]
+
+    def rows(ab):
+        a, b = ab
+        sel = slice(*np.searchsorted(nf, [a, b]))
+        return _patch_rows(face_ref_tri[a:b], centroid[a:b], radius[a:b], tri_centroid, tri_radius, adjacency,
+                           (nf[sel] - a, nt[sel]), max_rings)
+
+    out = sp.vstack(threads.each(rows, cuts), format="csr")
+    out.sort_indices()
+    return out
+
+
+def _patch_rows(face_ref_tri, centroid, radius, tri_centroid, tri_radius, adjacency, needed, max_rings):
+    """_local_patches of the faces given (all of them in one piece of work)."""
     n = len(face_ref_tri)
     m = adjacency.shape[0]
     nf, nt = (np.asarray(x, np.int64) for x in needed)

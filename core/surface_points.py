@@ -6,10 +6,12 @@
 from __future__ import annotations
 
 import itertools
+import threading
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import threads
 from .errors import ShapeCollError
 
 
@@ -117,40 +119,57 @@ def _first_minimum(q: np.ndarray, d: np.ndarray) -> np.ndarray:
     return hit[first]
 
 
-def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
-                       face_subset: np.ndarray | None = None, n_candidates: int = 8):
-    """Closest point on a triangle mesh for each query point (exact).
+CHUNK = 4096  # fewest query points in a piece of work handed to a thread (core.threads.spans)
 
-    vertices (n, 3), faces (m, 3), points (k, 3); face_subset: optional face indices to
-    search among. A first pass over the `n_candidates` triangles with the nearest centroids
-    gives an upper bound d0 of the distance; then every triangle that can be closer (its
-    centroid within d0 + its circumradius-like radius, found with a KD-tree ball query, and
-    the few oversized triangles always) is tested exactly, unless its bounding box is
-    already farther than the bound. Returns (triangles (k,) into
-    `faces`, barycentric (k, 3), distances (k,)).
-    """
-    v, f, pts, ids = _query_arrays(vertices, faces, points, face_subset, "project_to_surface")
-    if len(pts) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
-    tv = v[f[ids]]
-    cen = tv.mean(axis=1)
-    rad = np.linalg.norm(tv - cen[:, None], axis=2).max(axis=1)
-    lo, hi = tv.min(axis=1), tv.max(axis=1)
-    # a pair whose bounding-box distance exceeds the bound by more than rounding can be
-    # (is farther than the best so far) is not tested: it could not change the answer
-    slack = 1e-12 * max(float(np.abs(tv).max()), float(np.abs(pts).max()), 1e-300)
+
+class _TriangleIndex:
+    """What project_to_surface searches, built once for any number of queries: the faces'
+    corners, centroids, radii and bounding boxes, a KD-tree of the centroids and, per size
+    class (radii a factor 2 apart), a KD-tree of that class's centroids (made on first use;
+    safe to share between threads)."""
+
+    def __init__(self, v: np.ndarray, f: np.ndarray, ids: np.ndarray):
+        self.ids = ids
+        self.tv = v[f[ids]]
+        self.cen = self.tv.mean(axis=1)
+        self.rad = np.linalg.norm(self.tv - self.cen[:, None], axis=2).max(axis=1)
+        self.lo, self.hi = self.tv.min(axis=1), self.tv.max(axis=1)
+        self.tree = cKDTree(self.cen)
+        rad = self.rad
+        r_min = max(float(rad[rad > 0].min()) if (rad > 0).any() else 1.0, 1e-300)
+        cls = np.floor(np.log2(np.maximum(rad, r_min) / r_min)).astype(np.int64)
+        self.classes = [(c, np.flatnonzero(cls == c)) for c in np.unique(cls)]
+        self.r_class = {c: float(rad[members].max()) for c, members in self.classes}
+        self._trees: dict = {}
+        self._lock = threading.Lock()
+
+    def class_tree(self, c, members):
+        """The KD-tree of size class c's centroids (the whole tree when the class is every face)."""
+        if len(members) == len(self.ids):
+            return self.tree
+        with self._lock:
+            if c not in self._trees:
+                self._trees[c] = cKDTree(self.cen[members])
+            return self._trees[c]
+
+
+def _project_chunk(index: _TriangleIndex, pts: np.ndarray, slack: float, n_candidates: int):
+    """project_to_surface's search for the points pts (k, 3) on `index` (each point's answer
+    is its own: chunks of the queries give the same answers as all at once).
+    Returns (positions into index.ids (k,), barycentric (k, 3), distances (k,))."""
+    tv, cen, rad, lo, hi, tree = index.tv, index.cen, index.rad, index.lo, index.hi, index.tree
+    n_ids = len(index.ids)
 
     def near(qi, ti):
         p = pts[qi]
         return np.linalg.norm(p - np.clip(p, lo[ti], hi[ti]), axis=1) <= best_d[qi] * (1 + 1e-9) + slack
 
-    tree = cKDTree(cen)
-    kc = min(n_candidates, len(ids))
+    kc = min(n_candidates, n_ids)
     dk, cand = tree.query(pts, k=kc)
     cand = np.asarray(cand).reshape(len(pts), kc)
     # every triangle not among a query's kc candidates has its centroid at least the kc-th
     # distance away (all tested when kc covers every triangle)
-    d_kth = np.asarray(dk, float).reshape(len(pts), kc)[:, -1] if kc < len(ids) else np.full(len(pts), np.inf)
+    d_kth = np.asarray(dk, float).reshape(len(pts), kc)[:, -1] if kc < n_ids else np.full(len(pts), np.inf)
     best_d = np.full(len(pts), np.inf)
     best_t = np.zeros(len(pts), np.int64)
     best_b = np.zeros((len(pts), 3))
@@ -178,17 +197,14 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     # query of radius d0 + (largest radius in the class) stays small.
     open_q = np.flatnonzero(best_d > 0)
     if len(open_q):
-        r_min = max(float(rad[rad > 0].min()) if (rad > 0).any() else 1.0, 1e-300)
-        cls = np.floor(np.log2(np.maximum(rad, r_min) / r_min)).astype(np.int64)
-        for c in np.unique(cls):
-            members = np.flatnonzero(cls == c)
-            r_c = float(rad[members].max())
+        for c, members in index.classes:
+            r_c = index.r_class[c]
             # a triangle of this class outside the candidates is at least d_kth - r_c away:
             # only the queries whose bound is above that can find a closer one here
             q_c = open_q[best_d[open_q] >= (d_kth[open_q] - r_c) * (1 - 1e-9)]
             if not len(q_c):
                 continue
-            sub_tree = tree if len(members) == len(ids) else cKDTree(cen[members])
+            sub_tree = index.class_tree(c, members)
             # queries with no centroid of the class in their ball are left out (one cheap
             # nearest-neighbour query with an upper bound)
             reach = (best_d[q_c] + r_c) * (1 + 1e-9) + slack
@@ -206,6 +222,33 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
             keep[keep] = near(qi[keep], ti[keep])
             if keep.any():
                 test(qi[keep], ti[keep])
+    return best_t, best_b, best_d
+
+
+def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
+                       face_subset: np.ndarray | None = None, n_candidates: int = 8):
+    """Closest point on a triangle mesh for each query point (exact).
+
+    vertices (n, 3), faces (m, 3), points (k, 3); face_subset: optional face indices to
+    search among. A first pass over the `n_candidates` triangles with the nearest centroids
+    gives an upper bound d0 of the distance; then every triangle that can be closer (its
+    centroid within d0 + its circumradius-like radius, found with a KD-tree ball query, and
+    the few oversized triangles always) is tested exactly, unless its bounding box is
+    already farther than the bound. Returns (triangles (k,) into
+    `faces`, barycentric (k, 3), distances (k,)). The queries are answered in one chunk per
+    thread of core.threads (at least CHUNK points each; KD-tree searches and array loops release
+    the GIL); every point's answer is its own, the same in any chunking.
+    """
+    v, f, pts, ids = _query_arrays(vertices, faces, points, face_subset, "project_to_surface")
+    if len(pts) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
+    index = _TriangleIndex(v, f, ids)
+    # a pair whose bounding-box distance exceeds the bound by more than rounding can be
+    # (is farther than the best so far) is not tested: it could not change the answer
+    slack = 1e-12 * max(float(np.abs(index.tv).max()), float(np.abs(pts).max()), 1e-300)
+    parts = threads.each(lambda ab: _project_chunk(index, pts[ab[0]:ab[1]], slack, n_candidates),
+                         threads.spans(len(pts), CHUNK))
+    best_t, best_b, best_d = (np.concatenate(x) for x in zip(*parts))
     return ids[best_t], best_b, best_d
 
 

@@ -6,6 +6,7 @@ run on several cores at once. THREADS: os.cpu_count() up to MAX_THREADS, or the 
 variable SHAPECOLL_THREADS (1: everything in the calling thread). On a loaded machine the
 threads only share its cores; the answers are the same either way.
 
+spans(n, min_size) cuts n items into one contiguous span per thread (no shorter than min_size);
 side_by_side(first, second) runs two independent computations at once (always a second
 thread); in_background(fn, *args) starts one whose result nobody waits for (a warm-up).
 """
@@ -33,6 +34,15 @@ def each(fn, items) -> list:
         return [fn(x) for x in items]
     with ThreadPoolExecutor(max_workers=n) as pool:
         return list(pool.map(fn, items))
+
+
+def spans(n: int, min_size: int) -> list[tuple[int, int]]:
+    """[(start, stop)]: 0..n cut into contiguous spans, one per thread `each` uses (at most
+    n_threads()) but none shorter than min_size (one span when n < 2 * min_size or with one
+    thread): the pieces a search whose answers are per item is split into."""
+    k = max(1, min(n_threads(), n // max(int(min_size), 1)))
+    cuts = [round(i * n / k) for i in range(k + 1)]
+    return [(cuts[i], cuts[i + 1]) for i in range(k)]
 
 
 def side_by_side(first, second):

@@ -220,3 +220,30 @@ def test_ict_noisy_map_no_stretched_faces(ict_head):
     assert out[False][0] > 0.02
     assert out[True][0] < out[False][0] / 20
     assert out[True][1] <= out[False][1]
+
+
+def test_ict_transfer_same_in_chunks_and_threads(ict_head, monkeypatch):
+    """The nearest triangles (core.surface_points) and the chart patches (core.chart_patches)
+    answered in three chunks on three threads give the transfer of one piece on one thread, bit for bit."""
+    import core.chart_patches as chart_patches
+    import core.surface_points as surface_points
+
+    h = ict_head
+    va, f = h["va"], h["faces"]
+    edge = np.linalg.norm(va[f[:, 1]] - va[f[:, 0]], axis=1).mean()
+    p = va[h["perm"]] + np.random.default_rng(5).normal(scale=0.5 * edge, size=(len(va), 3))
+    out = []
+    for chunk, n in ((10 ** 9, "1"), (997, "3")):
+        monkeypatch.setattr(surface_points, "CHUNK", chunk)
+        monkeypatch.setattr(chart_patches, "CHUNK", chunk)
+        monkeypatch.setenv("SHAPECOLL_THREADS", n)
+        tri, bary, d = project_to_surface(va, f, p)
+        r = transfer_corner_uvs(f, h["uvs"], tri, bary, h["fb"], source_vertices=va)
+        out.append((tri, bary, d, r))
+    (t0, b0, d0, r0), (t1, b1, d1, r1) = out
+    assert len(p) > 3 * 997 and r0.n_resolved_corners > 0
+    assert np.array_equal(t0, t1) and np.array_equal(b0, b1) and np.array_equal(d0, d1)
+    for k in ("loop_uvs", "face_island", "loop_triangles", "loop_points", "face_triangles"):
+        assert np.array_equal(getattr(r0, k), getattr(r1, k)), k
+    assert (r0.straddling_before, r0.straddling_after, r0.n_resolved_corners, r0.resolved_faces) == \
+        (r1.straddling_before, r1.straddling_after, r1.n_resolved_corners, r1.resolved_faces)
