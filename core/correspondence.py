@@ -163,7 +163,7 @@ def correspond(A: Collection, B: Collection, match, settings: MethodSettings | N
                cache: SpectralCache | None = None, progress=None, pairs: str = "base",
                method: str = "deblurred", regularizer: bool = True,
                denoise_rounds: int = DENOISE_ROUNDS, rig=None, guides: str = "auto",
-               base: str = "matched") -> CorrespondenceResult:
+               base: str = "matched", on_base_pair=None) -> CorrespondenceResult:
     """Dense correspondence from a MatchResult (module docstring).
 
     pairs: "base" (one map, base pair) or "all" (also one map per matched pair, composed
@@ -176,7 +176,9 @@ def correspond(A: Collection, B: Collection, match, settings: MethodSettings | N
     pair, or the closest matched pair when that is not one) or "auto" (the dense map's own
     base pair, core.dense_base: maps on several matched pairs, the one under which the
     matched poses fit best kept; the result's dense_base_pair and dense_base_scores say
-    which and why). Raises ShapeCollError on a failed/foreign match.
+    which and why); on_base_pair(pair) is then called once with that pair, before its map
+    is built when no other pair is tried (core.dense_base.own_base). Raises ShapeCollError
+    on a failed/foreign match.
     """
     if base not in ("matched", "auto"):
         raise ValueError(f"base must be 'matched' or 'auto', not {base!r}")
@@ -194,7 +196,8 @@ def correspond(A: Collection, B: Collection, match, settings: MethodSettings | N
     kw["cache"] = kw["cache"] or SpectralCache(settings.laplacian)
     motion_cache: dict = {}
     res = own_base(A, B, match, settings, kw["cache"],
-                   lambda m: _correspond(A, B, m, settings, **{**kw, "pairs": "base"}, motion_cache=motion_cache))
+                   lambda m: _correspond(A, B, m, settings, **{**kw, "pairs": "base"}, motion_cache=motion_cache),
+                   on_base_pair=on_base_pair)
     if pairs == "all":
         t0 = time.perf_counter()
         ia, ib = res.base_pair

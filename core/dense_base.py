@@ -106,14 +106,16 @@ def rebased(A: Collection, B: Collection, match, pair, settings, cache, progress
     return m
 
 
-def own_base(A: Collection, B: Collection, match, settings, cache, build):
+def own_base(A: Collection, B: Collection, match, settings, cache, build, on_base_pair=None):
     """The CorrespondenceResult of the candidate base pair (candidate_pairs; only the first
     when searches_base says no) whose map has the lowest pose_fit_residual over the matched
     pairs. build(match) -> CorrespondenceResult maps a match on its base pair (a matched
     pair). The result gets dense_base_pair, dense_base_scores {pair: residual} (every
     candidate), dense_base_searched, and timings_s summed over all candidates (the shape
     differences of the re-based ones under shape_differences / laplacians / eigenbases),
-    with "dense_base": the seconds spent on the candidates after the first."""
+    with "dense_base": the seconds spent on the candidates after the first. on_base_pair(pair)
+    is called once with the pair kept: before its map is built when only one pair is tried
+    (the large characters), after the search otherwise."""
     import time
 
     search = searches_base(A, B, match)
@@ -121,6 +123,8 @@ def own_base(A: Collection, B: Collection, match, settings, cache, build):
     matched = [tuple(int(x) for x in p) for p in match.matches]
     base = tuple(int(x) for x in match.base_pair)
     best, scores, timings, extra = None, {}, {}, 0.0
+    if on_base_pair is not None and len(candidates) == 1:
+        on_base_pair(candidates[0])
     for p in candidates:
         t0 = time.perf_counter()
         if p == base:
@@ -143,6 +147,8 @@ def own_base(A: Collection, B: Collection, match, settings, cache, build):
         if best is None or scores[p] < scores[best[0]]:
             best = (p, res)
     res = best[1]
+    if on_base_pair is not None and len(candidates) > 1:
+        on_base_pair(best[0])
     res.timings_s = {**timings, "dense_base": extra}
     res.dense_base_pair = tuple(int(x) for x in res.base_pair)
     res.dense_base_scores = {p: float(v) for p, v in scores.items()}

@@ -128,7 +128,7 @@ def _prepared(settings: MethodSettings | None, cache: SpectralCache | None, shap
 
 def run_pipeline(A: Collection, B: Collection, settings: MethodSettings | None = None, *,
                  cache: SpectralCache | None = None, progress=None, pairs: str = "base",
-                 method: str = "deblurred", rig=None) -> PipelineResult:
+                 method: str = "deblurred", rig=None, on_base_pair=None) -> PipelineResult:
     """Collection mode: match_collections(A, B) (on decimated proxies of collections above
     core.proxy.PROXY_ABOVE vertices: core.proxy.match_with_proxies) then correspond(...) with the same settings
     and cache (settings.refine == "rhm" adds Reversible Harmonic Maps); rig: the
@@ -136,13 +136,15 @@ def run_pipeline(A: Collection, B: Collection, settings: MethodSettings | None =
     only), passed to correspond as the dense map's guide. The dense map chooses its own base
     pair among the matched pairs (correspond's base="auto", core.dense_base). settings are
     validated first (MethodSettings.validate), and every shape is checked to be large enough
-    for the basis (collection.check_basis_size), before any work."""
+    for the basis (collection.check_basis_size), before any work. on_base_pair((i, j)) is
+    called once the dense map's base pair is known, before its map is built when only the
+    matching's pair is tried (what a caller can prepare meanwhile: core.uv_prepare)."""
     settings, cache = _prepared(settings, cache, A.shapes + B.shapes)
     t0, e0 = time.perf_counter(), _eigenbasis_seconds(cache)
     with captured_warnings() as caught:
         match = match_with_proxies(A, B, settings, cache=cache, progress=progress)
         corr = correspond(A, B, match, settings, cache=cache, progress=progress, pairs=pairs, method=method,
-                          rig=rig, base="auto")
+                          rig=rig, base="auto", on_base_pair=on_base_pair)
     t = stage_times(match, corr, _eigenbasis_seconds(cache) - e0)
     t["total"] = time.perf_counter() - t0
     return PipelineResult("collection", match, corr, t, None, caught)

@@ -24,7 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .content_memo import Memo, digest
 from .errors import ShapeCollError
+
+_NEAREST = Memo(2)  # rest_pose_nearest answers, by content
 
 
 @dataclass
@@ -126,15 +129,20 @@ def read_labels(path, n: int, what: str) -> np.ndarray:
 def rest_pose_nearest(rest_A: np.ndarray, rest_B: np.ndarray) -> np.ndarray:
     """(n_B,) int64: for each vertex of B its nearest vertex of A, both rest poses (n, 3)
     centred at their mean and scaled to unit height (largest bounding-box extent): the
-    spatial baseline of bone agreement (what tools that need overlapping meshes get at best)."""
+    spatial baseline of bone agreement (what tools that need overlapping meshes get at best).
+    Kept by content (a copy is returned; core.uv_prepare asks ahead)."""
     from scipy.spatial import cKDTree
 
     def normalized(x):
-        x = np.asarray(x, float)
         x = x - x.mean(0)
         return x / max(float((x.max(0) - x.min(0)).max()), 1e-300)
 
-    return np.asarray(cKDTree(normalized(rest_A)).query(normalized(rest_B))[1], np.int64)
+    a, b = np.asarray(rest_A), np.asarray(rest_B)
+
+    def nearest():
+        return np.asarray(cKDTree(normalized(np.asarray(a, float))).query(normalized(np.asarray(b, float)))[1], np.int64)
+
+    return _NEAREST.get(digest("rest", a, b), nearest).copy()
 
 
 def agreement_report(bone_map, weights_a, names_a, weights_b, names_b, faces_A, triangles, barycentric,

@@ -12,6 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import threads
+from .content_memo import Memo, digest
 from .errors import ShapeCollError
 
 
@@ -143,6 +144,12 @@ class _TriangleIndex:
         self._trees: dict = {}
         self._lock = threading.Lock()
 
+    def build_trees(self) -> "_TriangleIndex":
+        """Every size class's KD-tree made now (a warm-up: queries then find them)."""
+        for c, members in self.classes:
+            self.class_tree(c, members)
+        return self
+
     def class_tree(self, c, members):
         """The KD-tree of size class c's centroids (the whole tree when the class is every face)."""
         if len(members) == len(self.ids):
@@ -151,6 +158,16 @@ class _TriangleIndex:
             if c not in self._trees:
                 self._trees[c] = cKDTree(self.cen[members])
             return self._trees[c]
+
+
+_INDEXES = Memo(2)  # the last triangle indexes, by content (core.uv_prepare builds one ahead)
+
+
+def triangle_index(vertices: np.ndarray, faces: np.ndarray, face_subset: np.ndarray | None = None) -> _TriangleIndex:
+    """What project_to_surface(vertices, faces, ..., face_subset) searches, kept by content
+    (pass it as its index=): a projection onto the same triangles, later or elsewhere, reuses it."""
+    v, f, _, ids = _query_arrays(vertices, faces, np.zeros((0, 3)), face_subset, "triangle_index")
+    return _INDEXES.get(digest("index", v, f, ids), lambda: _TriangleIndex(v, f, ids))
 
 
 def _project_chunk(index: _TriangleIndex, pts: np.ndarray, slack: float, n_candidates: int):
@@ -226,7 +243,7 @@ def _project_chunk(index: _TriangleIndex, pts: np.ndarray, slack: float, n_candi
 
 
 def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
-                       face_subset: np.ndarray | None = None, n_candidates: int = 8):
+                       face_subset: np.ndarray | None = None, n_candidates: int = 8, index=None):
     """Closest point on a triangle mesh for each query point (exact).
 
     vertices (n, 3), faces (m, 3), points (k, 3); face_subset: optional face indices to
@@ -237,12 +254,17 @@ def project_to_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     already farther than the bound. Returns (triangles (k,) into
     `faces`, barycentric (k, 3), distances (k,)). The queries are answered in one chunk per
     thread of core.threads (at least CHUNK points each; KD-tree searches and array loops release
-    the GIL); every point's answer is its own, the same in any chunking.
+    the GIL); every point's answer is its own, the same in any chunking. index: the
+    triangle_index of these vertices, faces and face_subset when the caller has it (kept by
+    content, e.g. built ahead by core.uv_prepare).
     """
     v, f, pts, ids = _query_arrays(vertices, faces, points, face_subset, "project_to_surface")
     if len(pts) == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
-    index = _TriangleIndex(v, f, ids)
+    if index is None:
+        index = _TriangleIndex(v, f, ids)
+    elif len(index.ids) != len(ids) or not np.array_equal(index.ids, ids):
+        raise SurfaceProjectionError("project_to_surface: the index given is of other triangles")
     # a pair whose bounding-box distance exceeds the bound by more than rounding can be
     # (is farther than the best so far) is not tested: it could not change the answer
     slack = 1e-12 * max(float(np.abs(index.tv).max()), float(np.abs(pts).max()), 1e-300)

@@ -52,6 +52,7 @@ from scipy.sparse import csgraph
 from scipy.sparse.linalg import splu
 
 from . import threads
+from .content_memo import Memo, digest
 from .errors import MeshError
 from .metrics import COLLAPSE_RATIO
 from .surface_points import project_facing
@@ -89,11 +90,84 @@ def _pieces(n: int, faces: np.ndarray) -> np.ndarray:
     return csgraph.connected_components(g, directed=False)[1]
 
 
+_SURFACES = Memo(6)  # the answers below that need no dense map, by content (core.uv_prepare asks ahead)
+
+
 def _welded_pieces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(n,) connected piece of every vertex after welding vertices at one position
-    (_weld: a seam split by the UV import does not cut a piece)."""
-    lab = _weld(vertices)
-    return _pieces(int(lab.max()) + 1, lab[faces])[lab]
+    (_weld: a seam split by the UV import does not cut a piece). Kept by content (a copy is
+    returned)."""
+    v, f = np.asarray(vertices, float), np.asarray(faces, np.int64)
+
+    def pieces():
+        lab = _weld(v)
+        return _pieces(int(lab.max()) + 1, lab[f])[lab]
+
+    return _SURFACES.get(digest("pieces", v, f), pieces).copy()
+
+
+@dataclass(frozen=True)
+class WeldedTarget:
+    """What texture_map reads of the target surface alone (read-only arrays; kept by content):
+    lab (n_B,) welded vertex of every vertex, first (n_w,) the first vertex of each welded one,
+    X (n_w, 3) their positions, F (m_w, 3) the welded non-degenerate triangles, L (n_w, n_w)
+    their robust Laplacian, m (n_w,) lumped masses (the mean where 0), pieces (n_w,) connected
+    piece of each, fn (m_w, 3) area-weighted normals of F, normal (n_w, 3) their sum per vertex."""
+
+    lab: np.ndarray
+    first: np.ndarray
+    X: np.ndarray
+    F: np.ndarray
+    L: sp.spmatrix
+    m: np.ndarray
+    pieces: np.ndarray
+    fn: np.ndarray
+    normal: np.ndarray
+
+
+def welded_target(target_vertices, target_faces) -> WeldedTarget:
+    """The WeldedTarget of a target (n_B, 3) / (m_B, 3): vertices split at seams welded, the
+    robust Laplacian (robust_laplacian.mesh_laplacian) of the welded mesh. Kept by content."""
+    tv, tf = np.asarray(target_vertices, float), np.asarray(target_faces, np.int64)
+    return _SURFACES.get(digest("target", tv, tf), lambda: _welded_target(tv, tf))
+
+
+def _welded_target(tv, tf) -> WeldedTarget:
+    import robust_laplacian
+
+    lab = _weld(tv)
+    n_w = int(lab.max()) + 1
+    first = np.full(n_w, -1)
+    first[lab[::-1]] = np.arange(len(lab))[::-1]
+    X = tv[first]
+    F = lab[tf]
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
+    L, M = robust_laplacian.mesh_laplacian(X, F)
+    m = np.asarray(M.diagonal()).ravel()
+    m = np.where(m > 0, m, max(float(m.mean()), 1e-300))  # vertices of no triangle keep their point
+    fn = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+    normal = np.zeros_like(X)
+    for k in range(3):
+        np.add.at(normal, F[:, k], fn)
+    out = WeldedTarget(lab, first, X, F, L, m, _pieces(n_w, F), fn, normal)
+    for a in (lab, first, X, F, m, out.pieces, fn, normal):
+        a.setflags(write=False)
+    return out
+
+
+def source_surface(source_vertices, source_faces) -> tuple[np.ndarray, tuple]:
+    """((n_A,) welded piece of every source vertex (_welded_pieces), _source_normals(...)):
+    what texture_map reads of the source surface alone. Kept by content (read-only)."""
+    sv, sf = np.asarray(source_vertices, float), np.asarray(source_faces, np.int64)
+
+    def parts():
+        piece = _welded_pieces(sv, sf)
+        an, area = _source_normals(sv, sf)
+        piece.setflags(write=False)
+        an.setflags(write=False)
+        return piece, (an, area)
+
+    return _SURFACES.get(digest("source", sv, sf), parts)
 
 
 def _similarity(X: np.ndarray, Y: np.ndarray, w: np.ndarray):
@@ -180,7 +254,8 @@ def hidden_triangles(source_vertices, source_faces, source_uvs, source_islands=N
     """(m_A,) bool: source triangles of a UV island whose texel density (UV area / surface
     area) is below `share` of its piece's (pieces (m_A,) per triangle, default the welded
     connected components); source_uvs (m_A, 3, 2) corner UVs; source_islands (m_A,) their
-    islands (core.uv_transfer.uv_islands when None). A piece keeps at least one island."""
+    islands (core.uv_transfer.uv_islands when None). A piece keeps at least one island.
+    Kept by content (a copy is returned)."""
     from .uv_islands import uv_islands
 
     sv = np.asarray(source_vertices, float)
@@ -188,7 +263,13 @@ def hidden_triangles(source_vertices, source_faces, source_uvs, source_islands=N
     uv = np.asarray(source_uvs, float)
     isl = np.asarray(uv_islands(sf, uv, sv) if source_islands is None else source_islands).ravel()
     if pieces is None:
-        pieces = _welded_pieces(sv, sf)[sf[:, 0]]
+        pieces = source_surface(sv, sf)[0][sf[:, 0]]
+    pieces = np.asarray(pieces)
+    key = digest("hidden", sv, sf, uv, isl, pieces, float(share))
+    return _SURFACES.get(key, lambda: _hidden(sv, sf, uv, isl, pieces, share)).copy()
+
+
+def _hidden(sv, sf, uv, isl, pieces, share) -> np.ndarray:
     q = sv[sf]
     a3 = 0.5 * np.linalg.norm(np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]), axis=1)
     e, f = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
@@ -218,8 +299,6 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     hidden (m_A,) bool: hidden_triangles(source_vertices, source_faces, source_uvs,
     source_islands) when the caller has it already (then source_uvs are not read).
     """
-    import robust_laplacian
-
     sv = np.asarray(source_vertices, float)
     sf = np.asarray(source_faces, np.int64)
     tv = np.asarray(target_vertices, float)
@@ -233,7 +312,7 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     q0 = tv[tf]
     t_area = 0.5 * np.linalg.norm(np.cross(q0[:, 1] - q0[:, 0], q0[:, 2] - q0[:, 0]), axis=1)
     # the source's pieces (per vertex, per triangle): hidden_triangles' and the ownership below
-    s_piece = _welded_pieces(sv, sf)
+    s_piece, s_normals = source_surface(sv, sf)  # s_normals: read by every fold test below
     tri_piece = s_piece[sf[:, 0]]
     if hidden is not None:
         hidden = np.asarray(hidden, bool).ravel()
@@ -241,26 +320,18 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
         hidden = hidden_triangles(sv, sf, source_uvs, source_islands, pieces=tri_piece)
     else:
         hidden = np.zeros(len(sf), bool)
-    s_normals = _source_normals(sv, sf)  # read by every fold test below
     folded0 = _folded(P, tf, sv, sf, tri, t_area, s_normals)
     before = float(folded0.sum() / max(int((t_area > 0).sum()), 1))
     on_itself = len(tv) and np.abs(P - tv).max() <= 1e-9 * float(np.linalg.norm(tv.max(0) - tv.min(0)))
     if not folded0.any() or on_itself:  # nothing to smooth; or each target vertex on itself (a self map)
         return TextureMap(tri, bary, False, before, before)
 
-    lab = _weld(tv)
-    n_w = int(lab.max()) + 1
-    first = np.full(n_w, -1)
-    first[lab[::-1]] = np.arange(len(lab))[::-1]
-    X, Pw = tv[first], P[first]
-    F = lab[tf]
-    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
-    L, M = robust_laplacian.mesh_laplacian(X, F)
-    m = np.asarray(M.diagonal()).ravel()
-    m = np.where(m > 0, m, max(float(m.mean()), 1e-300))  # vertices of no triangle keep their point
+    wt = welded_target(tv, tf)  # the welded target and its Laplacian (computed ahead by core.uv_prepare)
+    lab, first, X, F, L, m, t_piece = wt.lab, wt.first, wt.X, wt.F, wt.L, wt.m, wt.pieces
+    n_w = len(first)
+    Pw = P[first]
 
     # target pieces and the source pieces they own
-    t_piece = _pieces(n_w, F)
     n_sp, n_tp = int(s_piece.max()) + 1, int(t_piece.max()) + 1
     landed = tri_piece[tri[first]]  # (n_w,) source piece each welded target vertex maps to
     W = np.zeros((n_tp, n_sp))
@@ -282,11 +353,8 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     lu = splu((sp.diags(w + 1e-9 * m) + (smoothing * diag) ** 2 * L).tocsc())
     Q = base + lu.solve(w[:, None] * (Pw - base))
 
-    fn = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
-    normal = np.zeros_like(X)
-    for k in range(3):
-        np.add.at(normal, F[:, k], fn)
-    normal = normal @ R.T
+    fn = wt.fn
+    normal = wt.normal @ R.T
     keys, group = np.unique(allowed, axis=0, return_inverse=True)
     vg = np.asarray(group).ravel()[t_piece]
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .content_memo import Memo, digest
 from .errors import MeshError
 from .metrics import COLLAPSE_RATIO, uv_stretch
 
@@ -145,24 +146,21 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
     if ref.shape != (len(f),) or (len(ref) and (ref.min() < 0 or ref.max() >= len(sf))):
         raise MeshError(f"texture_quality: reference_triangles must be ({len(f)},) source triangle indices")
     isl = uv_islands(sf, suv, sv) if source_islands is None else np.asarray(source_islands, np.int64)
-    src_sq = _stretch_sq(sv, sf, suv)  # the source's, read three times below
-    dens = _densities(isl, src_sq[1], src_sq[2])  # island_densities
-    a3_src = src_sq[2]
+    src = source_quality(sv, sf, suv, isl, collapse_ratio)
+    dens, a3_src = src["densities"], src["areas"]
     tgt_sq = _stretch_sq(v, f, uv)
     a3_tgt = tgt_sq[2]
     ratio = a3_src.sum() / max(a3_tgt.sum(), 1e-300)
     collapsed, l2, a3 = _island_stretch(v, f, uv, dens[isl[ref]], ratio, collapse_ratio, tgt_sq)
     has = a3 > 0
     n = max(int(has.sum()), 1)
-    orient = chart_orientation(suv, isl)[ref]
+    orient = src["orientation"][ref]
     flipped = has & ~collapsed & (signed_uv_areas(uv) * orient < 0)
     stretched = has & ~collapsed & (l2 > STRETCHED)
     med, l2n = _median_l2(l2, a3, has & ~collapsed)
-    s_col, s_l2, s_a3 = _island_stretch(sv, sf, suv, dens[isl], 1.0, collapse_ratio, src_sq)
-    s_med, s_l2n = _median_l2(s_l2, s_a3, (s_a3 > 0) & ~s_col)
+    s_med, s_l2n, ss = src["island_stretch_median"], src["island_stretch_l2"], src["stretch"]
     hid = hidden_triangles(sv, sf, suv, isl) if hidden is None else np.asarray(hidden, bool).ravel()
     st = uv_stretch(v, f, uv, collapse_ratio)
-    ss = uv_stretch(sv, sf, suv, collapse_ratio)
     tot = max(float(a3[has].sum()), 1e-300)
     return {"collapsed": float(collapsed.sum() / n), "flipped": float(flipped.sum() / n),
             "collapsed_area": float(a3[collapsed].sum() / tot), "flipped_area": float(a3[flipped].sum() / tot),
@@ -171,6 +169,35 @@ def texture_quality(target_vertices, target_faces, corner_uvs, source_vertices, 
             "source_island_stretch_median": s_med, "source_island_stretch_l2": s_l2n,
             "source_stretch_median": ss["median"], "source_stretch_l2": ss["l2"], "n_triangles": int(has.sum()),
             "hidden": float((has & hid[ref]).sum() / n)}
+
+
+_SOURCES = Memo(2)  # source_quality answers, by content (core.uv_prepare asks ahead)
+
+
+def source_quality(source_vertices, source_faces, source_corner_uvs, islands,
+                   collapse_ratio: float = COLLAPSE_RATIO) -> dict:
+    """What texture_quality measures of the source's own UVs (islands (m_A,): their
+    uv_islands): {"densities" (n_islands,) island texel densities, "areas" (m_A,) 3-D areas,
+    "orientation" (m_A,) chart_orientation, "island_stretch_median", "island_stretch_l2",
+    "stretch" (core.metrics.uv_stretch of the source)}. Kept by content (read-only arrays)."""
+    sv = np.asarray(source_vertices, float)
+    sf = np.asarray(source_faces, np.int64)
+    suv = np.asarray(source_corner_uvs, float)
+    isl = np.asarray(islands, np.int64)
+
+    def measure():
+        src_sq = _stretch_sq(sv, sf, suv)  # read three times below
+        dens = _densities(isl, src_sq[1], src_sq[2])  # island_densities
+        s_col, s_l2, s_a3 = _island_stretch(sv, sf, suv, dens[isl], 1.0, collapse_ratio, src_sq)
+        s_med, s_l2n = _median_l2(s_l2, s_a3, (s_a3 > 0) & ~s_col)
+        out = {"densities": dens, "areas": src_sq[2], "orientation": chart_orientation(suv, isl),
+               "island_stretch_median": s_med, "island_stretch_l2": s_l2n,
+               "stretch": uv_stretch(sv, sf, suv, collapse_ratio)}
+        for k in ("densities", "areas", "orientation"):
+            out[k].setflags(write=False)
+        return out
+
+    return _SOURCES.get(digest("quality", sv, sf, suv, isl, float(collapse_ratio)), measure)
 
 
 def triangle_texel_scales(vertices: np.ndarray, faces: np.ndarray, corner_uvs: np.ndarray) -> np.ndarray:

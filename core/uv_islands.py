@@ -8,14 +8,12 @@ vertex when `vertices` are given (glTF import splits vertices at UV seams).
 """
 from __future__ import annotations
 
-import hashlib
-from collections import OrderedDict
-
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
+from .content_memo import Memo, digest
 from .errors import ShapeCollError
 
 UV_TOLERANCE = 1e-6  # UVs closer than this (in UV units) are "equal" at a shared corner
@@ -26,33 +24,28 @@ class UVTransferError(ShapeCollError):
     """UV transfer inputs are inconsistent (shapes, indices, missing UVs)."""
 
 
-_LABELS: OrderedDict = OrderedDict()  # the last few _position_labels answers, by content digest
-_LABELS_KEPT = 4
+_LABELS = Memo(4)  # the last few _position_labels answers, by content
+_ISLANDS = Memo(4)  # uv_islands and chart_adjacency answers, by content (core.uv_prepare asks ahead)
 
 
 def _position_labels(vertices: np.ndarray, tolerance: float = WELD_TOLERANCE) -> np.ndarray:
     """(n,) label per vertex; vertices at the same position (within tolerance * diag) share one.
 
     One UV write-back welds the same source several times (islands, hidden triangles, texture
-    map, chart adjacency, quality): the last few answers are kept, keyed by a digest of the
-    positions' bytes, and handed out as copies."""
+    map, chart adjacency, quality): the last few answers are kept, keyed by the positions'
+    content (core.content_memo), and handed out as copies."""
     v = np.ascontiguousarray(vertices, float)
-    key = (v.shape, float(tolerance), hashlib.blake2b(v.tobytes(), digest_size=16).digest())
-    if key in _LABELS:
-        _LABELS.move_to_end(key)
-        return _LABELS[key].copy()
+    return _LABELS.get(digest(v, float(tolerance)), lambda: _weld_labels(v, tolerance)).copy()
+
+
+def _weld_labels(v: np.ndarray, tolerance: float) -> np.ndarray:
     diag = float(np.linalg.norm(v.max(0) - v.min(0))) or 1.0
     pairs = cKDTree(v).query_pairs(tolerance * diag, output_type="ndarray")
     n = len(v)
     if not len(pairs):
-        lab = np.arange(n)
-    else:
-        g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-        lab = csgraph.connected_components(g, directed=False)[1]
-    _LABELS[key] = lab.copy()
-    while len(_LABELS) > _LABELS_KEPT:
-        _LABELS.popitem(last=False)
-    return lab
+        return np.arange(n)
+    g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return csgraph.connected_components(g, directed=False)[1]
 
 
 def _row_ids(keys: np.ndarray) -> np.ndarray:
@@ -76,13 +69,20 @@ def uv_islands(faces: np.ndarray, corner_uvs: np.ndarray, vertices: np.ndarray |
     Two faces are in one island when they share a vertex and have equal UVs (within
     `tolerance`) at that shared corner; islands are the connected components. With
     `vertices` (n, 3), vertices at the same position count as shared (meshes split at seams
-    or hard edges on import).
+    or hard edges on import). Answers are kept by content (a copy is returned).
     """
     faces = np.asarray(faces, np.int64)
     uv = np.asarray(corner_uvs, float)
     m = len(faces)
     if uv.shape != (m, 3, 2):
         raise UVTransferError(f"uv_islands: corner_uvs must be ({m}, 3, 2) for {m} faces, got {uv.shape}")
+    v = None if vertices is None else np.asarray(vertices, float)
+    key = digest("islands", faces, uv, v, float(tolerance))
+    return _ISLANDS.get(key, lambda: _islands(faces, uv, v, tolerance)).copy()
+
+
+def _islands(faces, uv, vertices, tolerance) -> np.ndarray:
+    m = len(faces)
     vid = faces.ravel()
     if vertices is not None:
         vid = _position_labels(vertices)[vid]
@@ -108,9 +108,15 @@ def chart_adjacency(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
                     source_vertices: np.ndarray | None = None, tolerance: float = UV_TOLERANCE) -> sp.csr_matrix:
     """(mA, mA) sparse 0/1 matrix: triangles sharing an edge with equal UVs at both ends
     (UV-continuous neighbours; the diagonal is set). With source_vertices, coincident
-    positions count as one vertex."""
+    positions count as one vertex. Answers are kept by content (a copy is returned)."""
     f = np.asarray(source_faces, np.int64)
     uv = np.asarray(source_corner_uvs, float)
+    v = None if source_vertices is None else np.asarray(source_vertices, float)
+    key = digest("adjacency", f, uv, v, float(tolerance))
+    return _ISLANDS.get(key, lambda: _adjacency(f, uv, v, tolerance)).copy()
+
+
+def _adjacency(f, uv, source_vertices, tolerance) -> sp.csr_matrix:
     vid = f if source_vertices is None else _position_labels(source_vertices)[f]
     q = np.floor(uv / tolerance + 0.5).astype(np.int64)  # (m, 3, 2)
     rows = []

@@ -45,7 +45,7 @@ import numpy as np
 
 from .chart_patches import _in_patch, _local_patches
 from .surface_points import (_corners, _planar_barycentric, closest_points_on_triangles,  # noqa: F401 (re-exported)
-                             project_to_surface)
+                             project_to_surface, triangle_index)
 from .texture_quality import stretched_faces, triangle_texel_scales  # noqa: F401 (re-exported)
 from .uv_islands import (UV_TOLERANCE, WELD_TOLERANCE, UVTransferError, _position_labels,  # noqa: F401 (re-exported)
                          chart_adjacency, uv_islands)
@@ -184,7 +184,7 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
     np.add.at(centroid, face_of_loop, loop_p)
     centroid /= counts[:, None]
     shown = None if hidden is None or not np.any(hidden) else np.flatnonzero(~np.asarray(hidden, bool))
-    ref_tri, _, _ = project_to_surface(sv, sf, centroid, face_subset=shown)
+    ref_tri, _, _ = project_to_surface(sv, sf, centroid, face_subset=shown, index=triangle_index(sv, sf, shown))
     face_isl = islands[ref_tri]
     reach = np.zeros(n_faces)
     np.maximum.at(reach, face_of_loop, np.linalg.norm(loop_p - centroid[face_of_loop], axis=1))

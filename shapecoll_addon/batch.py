@@ -117,6 +117,9 @@ def _modules(pkg) -> SimpleNamespace:
                            rig_pose_generator=mod("core.rig_pose_generator"))
 
 
+MAP_STAGES = ("inter-map", "point-to-point map")  # core progress stages of the dense map itself
+
+
 @dataclass
 class Computed:
     """What compute() returns: the report (JSON-able), the dense map, both samples."""
@@ -125,11 +128,14 @@ class Computed:
     pointmap: dict
     sample_a: object
     sample_b: object
+    uv_prepare: object = None  # the thread of uv.prepare_in_background, or None
 
 def compute(plan: Plan, mods, context) -> Computed:
     """Sample both sides (the frames and keys are checked there, in a second or so), check the
     UV write-back against the samples, say on stderr when the run falls into two-shape mode,
-    then run the core (the long part)."""
+    then run the core (the long part). With --uv, once the core reports the dense map's base
+    pair and starts its own search, the write-back's map-free work (core.uv_prepare) starts on
+    a thread (Computed.uv_prepare; write_into_scene waits for it)."""
     ops_run = mods.ops_run
     generation = None
     if plan.static_method == "rig":
@@ -148,12 +154,21 @@ def compute(plan: Plan, mods, context) -> Computed:
         print(f"shapecoll: note: {why}", file=sys.stderr, flush=True)
         plan.notes.append(why)
     cache = ops_run.spectral_cache(context.scene.name_full, plan.settings.laplacian)
-    report, pointmap = ops_run.compute(sa, sb, plan.settings, static=plan.static, cache=cache, use_rig=plan.use_rig)
+    base, prepared = [], []
+
+    def progress(stage, fraction):
+        # the UV write-back's map-free work (core.uv_prepare) beside the dense map's own search,
+        # which leaves a core free (the guides before it keep both busy)
+        if plan.uv and base and not prepared and stage in MAP_STAGES:
+            prepared.append(mods.uv.prepare_in_background(sa, sb, plan.uv, base[0]))
+
+    report, pointmap = ops_run.compute(sa, sb, plan.settings, static=plan.static, cache=cache, use_rig=plan.use_rig,
+                                       on_base_pair=base.append, progress=progress)
     report["notes"] = plan.notes + [n for n in report["notes"] if n not in plan.notes]
     report["time_s"]["sample"] = round(t_sample, 3)
     if generation is not None:
         report["rig_pose_generation"] = generation
-    return Computed(report, pointmap, sa, sb)
+    return Computed(report, pointmap, sa, sb, prepared[0] if prepared else None)
 
 
 def write_into_scene(plan: Plan, c: Computed, mods, context) -> None:
@@ -165,6 +180,8 @@ def write_into_scene(plan: Plan, c: Computed, mods, context) -> None:
         ops_run.write_result(context, plan.source, plan.target, c.sample_a, c.sample_b, report, c.pointmap)
         if plan.uv:
             t0 = time.perf_counter()
+            if c.uv_prepare is not None:
+                c.uv_prepare.join()  # its answers are kept by content: transfer_uvs finds them
             uv_report = mods.uv.transfer_uvs(context, plan.source, plan.target, plan.uv, c.pointmap,
                                              new_name=plan.uv_new, source_sample=c.sample_a,
                                              target_sample=c.sample_b, smooth_map=plan.uv_smooth)

@@ -5,7 +5,8 @@ mode), `run_two_shape` (two-shape mode) and `run_rig_poses` return a
 core.pipeline.PipelineResult, whose fields run_report.py reads. The panel's operator, the
 batch script and the demo all go through `compute`.
 
-compute(sample_a, sample_b, settings, static=False, progress=None, cache=None, use_rig=True) -> (report, pointmap)
+compute(sample_a, sample_b, settings, static=False, progress=None, cache=None, use_rig=True,
+        on_base_pair=None) -> (report, pointmap)
     `report` is JSON-able (run_report.report_of, plus the rig keys of rig.rig_report:
     bone_agreement, bone_agreement_baseline, used_rig, bone_map_size, bone_map;
     use_rig=False switches the rig information off), `pointmap` the dense map of the
@@ -49,7 +50,7 @@ def forget_spectral_caches() -> None:
     _CACHES.clear()
 
 def compute(sample_a, sample_b, settings: MethodSettings, static: bool = False, progress=None,
-            cache: SpectralCache | None = None, use_rig: bool = True):
+            cache: SpectralCache | None = None, use_rig: bool = True, on_base_pair=None):
     """Run the core on two samples (A = source, B = target). Returns (report, pointmap); see
     report_of and pointmap_of. Two-shape mode uses the first sampled shape of each side.
 
@@ -65,7 +66,12 @@ def compute(sample_a, sample_b, settings: MethodSettings, static: bool = False, 
     with itself), "rig_pose_pairing" ("matching", or "given": the known pairing, used when the
     matching found another), "rig_pose_matches" (the matching's pairs, by pose label) and
     "pose_spread"; other static runs say "static_method": "modal" (0 generated poses), runs
-    of the collection path null."""
+    of the collection path null.
+
+    on_base_pair((i, j)): called once the shapes the dense map is built between are known
+    (core.pipeline.run_pipeline's, before the map is built for large characters; (0, 0) in
+    two-shape mode, before the work; not called in the rig-poses mode), with the indices of
+    the samples' shapes: what the batch starts the UV write-back's map-free work with."""
     t0 = time.perf_counter()
     settings.validate()
     notes = []
@@ -97,13 +103,15 @@ def compute(sample_a, sample_b, settings: MethodSettings, static: bool = False, 
             if s.n_shapes > 1:
                 notes.append(f"{s.character}: used its first sampled shape ({s.label_text(0)}) of {s.n_shapes}")
         notes.append("pose labels not written: there is nothing to label with one shape per side")
+        if on_base_pair is not None:
+            on_base_pair((0, 0))
         res = pipeline.run_two_shape(sample_a.mesh(0), sample_b.mesh(0), settings, cache=cache, progress=progress)
         if res.two_shape.forced_base:
             notes.append("two-shape mode: the rest shapes were paired by construction (the modal matching "
                          "had paired them differently)")
     else:
         res = pipeline.run_pipeline(sample_a.collection(), sample_b.collection(), settings, cache=cache,
-                                    progress=progress, rig=rig_fns)
+                                    progress=progress, rig=rig_fns, on_base_pair=on_base_pair)
     report = report_of(res, sample_a, sample_b, settings, notes)
     report.update(static_method=None, n_generated_poses=0)
     if posed:

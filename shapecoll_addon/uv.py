@@ -45,7 +45,7 @@ from .core.texture_map import hidden_triangles, texture_map
 from .core.texture_quality import texture_quality
 from .core.uv_transfer import transfer_corner_uvs, uv_islands
 from .uv_inputs import (MAX_UV_MAPS, UVWriteError, _pointmap_arrays, _source_materials,  # noqa: F401
-                        check_transfer)
+                        check_transfer, map_poses, prepare_in_background)
 from .uv_materials import _bake_source_texture, _material_indices, _material_reading, _set_materials
 
 
@@ -75,8 +75,7 @@ def transfer_uvs(context, source_obj, target_obj, uv_name, pointmap, *, new_name
     if len(tri) and (tri.min() < 0 or tri.max() >= len(sa.faces)):
         raise UVWriteError(f"source {source_obj.name}: the dense map points at triangle {int(tri.max())} but the "
                            f"source has {len(sa.faces)}; run the pipeline again")
-    pos = np.asarray(sa.positions[min(max(shape, 0), sa.n_shapes - 1)], float)
-    t_pos = np.asarray(sb.positions[min(max(t_shape, 0), sb.n_shapes - 1)], float)
+    pos, t_pos = map_poses(sa, sb, shape, t_shape)
     tm = hidden = None
     islands = uv_islands(sa.faces, suv, pos)
     textureless = hidden_triangles(pos, sa.faces, suv, islands)  # computed once: texture map, transfer, quality

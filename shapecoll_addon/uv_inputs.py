@@ -1,6 +1,8 @@
 """What the UV write-back reads, and every refusal that does not need the dense map
 (uv.py writes): UVWriteError, check_transfer, and the readers of the samples' objects, the
-source's corner UVs, the target's loops, the source's materials.
+source's corner UVs, the target's loops, the source's materials; map_poses (the shapes the
+write-back reads) and prepare_in_background (its map-free work, core.uv_prepare, started
+while the dense map is built).
 """
 from __future__ import annotations
 
@@ -30,6 +32,31 @@ def _pointmap_arrays(pointmap):
         raise UVWriteError("no dense map to carry the UVs with: run the pipeline (Match & Map) first")
     return (np.asarray(pointmap["triangles"], np.int64).ravel(), np.asarray(pointmap["barycentric"], float),
             int(pointmap.get("source_shape", 0)), int(pointmap.get("target_shape", 0)))
+
+
+def map_poses(source_sample, target_sample, source_shape: int, target_shape: int):
+    """((n_A, 3), (n_B, 3)) float64: the two samples' shapes the dense map is in (indices
+    clamped to the samples), as the write-back reads them."""
+    def pose(sample, i):
+        return np.asarray(sample.positions[min(max(int(i), 0), sample.n_shapes - 1)], float)
+
+    return pose(source_sample, source_shape), pose(target_sample, target_shape)
+
+
+def prepare_in_background(source_sample, target_sample, uv_name: str, base_pair):
+    """core.uv_prepare.warm_up of the write-back of `uv_name` for a dense map between the
+    samples' shapes base_pair = (i, j), on a daemon thread (core.threads.in_background; no
+    bpy: the callback of the pipeline's thread may call it). Returns the thread (join it
+    before transfer_uvs), or None when the source sample holds no UVs of that name."""
+    from .core.threads import in_background
+    from .core.uv_prepare import warm_up
+
+    if source_sample.uvs is None or source_sample.uv_name != uv_name:
+        return None
+    pos, t_pos = map_poses(source_sample, target_sample, *base_pair)
+    rest = (source_sample.rest_positions, target_sample.rest_positions)
+    return in_background(warm_up, pos, source_sample.faces, np.asarray(source_sample.uvs, float), t_pos,
+                         target_sample.faces, rest, name="shapecoll-uv-prepare")
 
 
 def _part_objects(sample, role: str) -> list:

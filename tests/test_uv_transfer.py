@@ -247,3 +247,51 @@ def test_ict_transfer_same_in_chunks_and_threads(ict_head, monkeypatch):
         assert np.array_equal(getattr(r0, k), getattr(r1, k)), k
     assert (r0.straddling_before, r0.straddling_after, r0.n_resolved_corners, r0.resolved_faces) == \
         (r1.straddling_before, r1.straddling_after, r1.n_resolved_corners, r1.resolved_faces)
+
+
+def test_ict_warm_up_answers_the_write_back(ict_head, monkeypatch):
+    """core.uv_prepare.warm_up (what the batch runs beside the dense map): the texture map, the
+    seam-aware transfer and the quality after it are the cold ones bit for bit, and neither the
+    target's Laplacian nor the source's chart adjacency is built again."""
+    import robust_laplacian
+
+    import core.uv_islands as uv_islands_module
+    from core.content_memo import forget_all
+    from core.texture_map import hidden_triangles, texture_map
+    from core.texture_quality import texture_quality
+    from core.uv_prepare import warm_up
+
+    h = ict_head
+    va, f, uvs, vb, fb = h["va"], h["faces"], h["uvs"], h["vb"], h["fb"]
+    edge = np.linalg.norm(va[f[:, 1]] - va[f[:, 0]], axis=1).mean()
+    p = va[h["perm"]] + np.random.default_rng(5).normal(scale=0.5 * edge, size=(len(va), 3))
+    tri, bary, _ = project_to_surface(va, f, p)
+
+    def write_back():
+        isl = uv_islands(f, uvs, va)
+        hid = hidden_triangles(va, f, uvs, isl)
+        tm = texture_map(va, f, vb, fb, tri, bary, source_uvs=uvs, source_islands=isl, hidden=hid)
+        r = transfer_corner_uvs(f, uvs, tm.triangles, tm.barycentric, fb, source_vertices=va, source_islands=isl,
+                                hidden=hid if tm.smoothed else None)
+        q = texture_quality(vb, fb, r.corner_uvs, va, f, uvs, r.face_triangles, source_islands=isl, hidden=hid)
+        return tm, r, q
+
+    forget_all()
+    cold = write_back()
+    forget_all()
+    warm_up(va, f, uvs, vb, fb)
+
+    def rebuilt(*a, **k):
+        raise AssertionError("computed again after the warm-up")
+
+    monkeypatch.setattr(robust_laplacian, "mesh_laplacian", rebuilt)
+    monkeypatch.setattr(uv_islands_module, "_adjacency", rebuilt)
+    warm = write_back()
+    forget_all()
+    assert cold[0].folded_before > 0  # the texture map went through the target's Laplacian
+    for a, b in ((cold[0].triangles, warm[0].triangles), (cold[0].barycentric, warm[0].barycentric),
+                 (cold[1].loop_uvs, warm[1].loop_uvs), (cold[1].face_triangles, warm[1].face_triangles),
+                 (cold[1].loop_triangles, warm[1].loop_triangles)):
+        assert np.array_equal(a, b)
+    assert (cold[0].smoothed, cold[0].folded_after) == (warm[0].smoothed, warm[0].folded_after)
+    assert cold[2] == warm[2]
