@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import threads
 from .chart_patches import _in_patch, _local_patches
 from .surface_points import (_corners, _planar_barycentric, closest_points_on_triangles,  # noqa: F401 (re-exported)
                              project_to_surface, triangle_index)
@@ -50,6 +51,9 @@ from .texture_quality import stretched_faces, triangle_texel_scales  # noqa: F40
 from .uv_islands import (UV_TOLERANCE, WELD_TOLERANCE, UVTransferError, _position_labels,  # noqa: F401 (re-exported)
                          chart_adjacency, uv_islands)
 from .uv_obj import read_obj_uv_mesh  # noqa: F401 (re-exported)
+
+
+UNFOLD_CHUNK = 2048  # fewest straddling corners in a piece of work handed to a thread (core.threads.spans)
 
 
 @dataclass
@@ -211,26 +215,11 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
     idx = np.flatnonzero(~inside)
     if len(idx):
         patch = patch.tocsr()
-        sub = patch[face_of_loop[idx]]  # (k, mA) candidate triangles per corner
-        sub = sub.tocoo()
-        cand_corner, cand_tri = sub.row, sub.col
-        p = loop_p[idx][cand_corner]
-        # only the triangles that can be the nearest: |p - centre| - radius bounds a triangle's
-        # distance from below, |p - centre| + radius from above (same answer, ~4x fewer tests)
-        dc = np.linalg.norm(tri_cen[cand_tri] - p, axis=1)
-        upper = np.full(len(idx), np.inf)
-        np.minimum.at(upper, cand_corner, dc + tri_rad[cand_tri])
-        near = dc - tri_rad[cand_tri] <= upper[cand_corner] * (1 + 1e-9) + 1e-12
-        cand_corner, cand_tri, p = cand_corner[near], cand_tri[near], p[near]
-        q, cb = closest_points_on_triangles(p, *_corners(tv, cand_tri))
-        d = np.linalg.norm(q - p, axis=1)
-        order = np.lexsort((d, cand_corner))
-        first = order[np.r_[True, cand_corner[order][1:] != cand_corner[order][:-1]]]
-        t = cand_tri[first]
-        pts = loop_p[idx]
-        ub = _planar_barycentric(pts, *_corners(tv, t))
-        far = ~np.isfinite(ub).all(axis=1) | (ub.min(axis=1) < -1.0)
-        ub[far] = cb[first][far]
+        # every corner's answer is its own: one chunk of corners per thread (core.threads)
+        parts = threads.each(lambda ab: _unfold(patch, face_of_loop[idx[ab[0]:ab[1]]], loop_p[idx[ab[0]:ab[1]]],
+                                                tri_cen, tri_rad, tv),
+                             threads.spans(len(idx), UNFOLD_CHUNK))
+        t, ub = (np.concatenate(x) for x in zip(*parts))
         loop_uv[idx] = np.einsum("nc,ncu->nu", ub, suv[t])
         loop_tri = loop_tri.copy()
         loop_tri[idx] = t
@@ -244,6 +233,33 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
     strad_after |= lo != hi
     return TransferResult(loop_uv, face_isl, before, float(strad_after.mean()), int(len(idx)), starts,
                           loop_tri, loop_p, ref_tri, resolved_faces)
+
+
+def _unfold(patch, faces, pts, tri_cen, tri_rad, tv):
+    """((k,) triangle, (k, 3) coordinates) re-expressing the corners at pts (k, 3) of target
+    faces `faces` (k,) in their face's chart: the patch triangle (patch: (n_faces, m_A) CSR)
+    nearest in 3D, then the unclamped planar barycentric coordinates there (the closest
+    point's when farther out than one triangle). tri_cen / tri_rad (m_A, 3) / (m_A,): the
+    source triangles' centroids and radii, tv (m_A, 3, 3) their corners."""
+    sub = patch[faces].tocoo()  # (k, mA) candidate triangles per corner
+    cand_corner, cand_tri = sub.row, sub.col
+    p = pts[cand_corner]
+    # only the triangles that can be the nearest: |p - centre| - radius bounds a triangle's
+    # distance from below, |p - centre| + radius from above (same answer, ~4x fewer tests)
+    dc = np.linalg.norm(tri_cen[cand_tri] - p, axis=1)
+    upper = np.full(len(faces), np.inf)
+    np.minimum.at(upper, cand_corner, dc + tri_rad[cand_tri])
+    near = dc - tri_rad[cand_tri] <= upper[cand_corner] * (1 + 1e-9) + 1e-12
+    cand_corner, cand_tri, p = cand_corner[near], cand_tri[near], p[near]
+    q, cb = closest_points_on_triangles(p, *_corners(tv, cand_tri))
+    d = np.linalg.norm(q - p, axis=1)
+    order = np.lexsort((d, cand_corner))
+    first = order[np.r_[True, cand_corner[order][1:] != cand_corner[order][:-1]]]
+    t = cand_tri[first]
+    ub = _planar_barycentric(pts, *_corners(tv, t))
+    far = ~np.isfinite(ub).all(axis=1) | (ub.min(axis=1) < -1.0)
+    ub[far] = cb[first][far]
+    return t, ub
 
 
 # --------------------------------------------------------------------------- evaluation / IO

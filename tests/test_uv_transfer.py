@@ -223,25 +223,28 @@ def test_ict_noisy_map_no_stretched_faces(ict_head):
 
 
 def test_ict_transfer_same_in_chunks_and_threads(ict_head, monkeypatch):
-    """The nearest triangles (core.surface_points) and the chart patches (core.chart_patches)
-    answered in three chunks on three threads give the transfer of one piece on one thread, bit for bit."""
+    """The nearest triangles (core.surface_points), the chart patches (core.chart_patches) and
+    the unfolded corners (core.uv_transfer) answered in three chunks on three threads give the
+    transfer of one piece on one thread, bit for bit."""
     import core.chart_patches as chart_patches
     import core.surface_points as surface_points
+    import core.uv_transfer as uv_transfer
 
     h = ict_head
     va, f = h["va"], h["faces"]
     edge = np.linalg.norm(va[f[:, 1]] - va[f[:, 0]], axis=1).mean()
     p = va[h["perm"]] + np.random.default_rng(5).normal(scale=0.5 * edge, size=(len(va), 3))
     out = []
-    for chunk, n in ((10 ** 9, "1"), (997, "3")):
+    for chunk, corners, n in ((10 ** 9, 10 ** 9, "1"), (997, 7, "3")):
         monkeypatch.setattr(surface_points, "CHUNK", chunk)
         monkeypatch.setattr(chart_patches, "CHUNK", chunk)
+        monkeypatch.setattr(uv_transfer, "UNFOLD_CHUNK", corners)
         monkeypatch.setenv("SHAPECOLL_THREADS", n)
         tri, bary, d = project_to_surface(va, f, p)
         r = transfer_corner_uvs(f, h["uvs"], tri, bary, h["fb"], source_vertices=va)
         out.append((tri, bary, d, r))
     (t0, b0, d0, r0), (t1, b1, d1, r1) = out
-    assert len(p) > 3 * 997 and r0.n_resolved_corners > 0
+    assert len(p) > 3 * 997 and r0.n_resolved_corners > 3 * 7
     assert np.array_equal(t0, t1) and np.array_equal(b0, b1) and np.array_equal(d0, d1)
     for k in ("loop_uvs", "face_island", "loop_triangles", "loop_points", "face_triangles"):
         assert np.array_equal(getattr(r0, k), getattr(r1, k)), k
