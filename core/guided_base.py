@@ -57,10 +57,10 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
     stack_A = pa.stacked_positions(A, [a for a, _ in use], ia)
     stack_B = pa.aligned_stack(A, B, use, (ia, ib), sub, vertices_as_points(T, mA.faces, mA.n_vertices),
                                massB[sub])
-    eA, eB = gm.joint_embeddings(C, phiA, phiB, guides.a, guides.b, 1.0)
+    extra = None
     if gm.uses_positions(da.basis.operator.welded, db.basis.operator.welded, "rig" in guides.names):
-        w = gm.POSITION_WEIGHT * np.sqrt(gm.K_INIT)
-        eA, eB = np.concatenate([eA, w * stack_A], axis=1), np.concatenate([eB, w * stack_B], axis=1)
+        extra = (stack_A, stack_B, gm.POSITION_WEIGHT * np.sqrt(gm.K_INIT))
+    eA, eB = gm.joint_embeddings(C, phiA, phiB, guides.a, guides.b, 1.0, extra)
     if method == "nearest":
         g = gm.SurfaceGraph(mA)
         v = g.rep[gm.nearest_start(g, eA[g.rep], eB, settings.seed)]

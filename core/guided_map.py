@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .intermap import nearest_rows
+from .intermap import nearest_index
 from .laplacian import connected_pieces, weld_mesh
 from .mesh import Mesh
 from .motion import ring_matrix
@@ -76,15 +76,30 @@ def uses_positions(welded_A, welded_B, rig: bool) -> bool:
 
 
 def joint_embeddings(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, guides_A: np.ndarray,
-                     guides_B: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray]:
+                     guides_B: np.ndarray, weight: float, extra=None) -> tuple[np.ndarray, np.ndarray]:
     """([phi_A C^T, s guides_A], [phi_B, s guides_B]) with s = weight sqrt(K_INIT): the guides
-    weigh `weight` times the RMS row norm of a K_INIT-function spectral embedding."""
+    weigh `weight` times the RMS row norm of a K_INIT-function spectral embedding. extra:
+    (X_A (n_A, q), X_B (n_B, q), w) appended as w X_A, w X_B (the same numbers as
+    concatenating afterwards, in one allocation)."""
     eA = phi_A[:, :C.shape[1]] @ C.T
     eB = phi_B[:, :C.shape[0]]
-    if weight <= 0:
+    if weight <= 0 and extra is None:
         return eA, eB
     s = weight * np.sqrt(K_INIT)
-    return np.concatenate([eA, s * guides_A], axis=1), np.concatenate([eB, s * guides_B], axis=1)
+    more_A = ([(s, guides_A)] if weight > 0 else []) + ([(extra[2], extra[0])] if extra is not None else [])
+    more_B = ([(s, guides_B)] if weight > 0 else []) + ([(extra[2], extra[1])] if extra is not None else [])
+    return _side_by_side(eA, more_A), _side_by_side(eB, more_B)
+
+
+def _side_by_side(first: np.ndarray, scaled) -> np.ndarray:
+    """[first, s_1 X_1, s_2 X_2, ...] for scaled [(s_i, X_i)], written into one array."""
+    out = np.empty((len(first), first.shape[1] + sum(X.shape[1] for _, X in scaled)))
+    out[:, :first.shape[1]] = first
+    c = first.shape[1]
+    for w, X in scaled:
+        np.multiply(X, w, out=out[:, c:c + X.shape[1]])
+        c += X.shape[1]
+    return out
 
 
 def guided_zoomout(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: np.ndarray, guides_A: np.ndarray,
@@ -103,7 +118,7 @@ def guided_zoomout(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: 
     while True:
         eA, eB = joint_embeddings(C, phi_A[candidates_A], pB, gA, gB, weight)
         if eA.shape[1] <= 16:
-            near = nearest_rows(eA, eB)[0]
+            near = nearest_index(eA, eB)
         else:  # the previous size's map bounds the search (the same answers, fewer cells scanned)
             near = CellIndex(eA).nearest(eB, hint=near)[0]
         T = candidates_A[near]
@@ -221,7 +236,8 @@ def per_welded(weld: np.ndarray, fn, *rows):
     rep = np.full(int(weld.max()) + 1 if len(weld) else 0, -1, np.int64)
     rep[weld[::-1]] = np.arange(len(weld))[::-1]
     same = rep[weld]
-    if len(rep) == len(weld) or not all(np.array_equal(a[same], a) for a in rows):
+    copy = np.flatnonzero(same != np.arange(len(weld)))  # the rows that are not their welded vertex's first
+    if len(rep) == len(weld) or not all(np.array_equal(a[same[copy]], a[copy]) for a in rows):
         return fn(*rows)
     out = fn(*[a[rep] for a in rows])
     return tuple(o[weld] for o in out) if isinstance(out, tuple) else out[weld]
@@ -234,7 +250,7 @@ def nearest_start(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, seed: int =
         sub = np.sort(np.random.default_rng(seed).choice(g.n, COARSE, replace=False))
     else:
         sub = np.arange(g.n)
-    start = sub[nearest_rows(emb_w[sub], X)[0]]
+    start = sub[nearest_index(emb_w[sub], X)]
     return walk_to_nearest(g, emb_w, X, start)
 
 

@@ -141,13 +141,8 @@ def functional_map(area_A, area_B, conf_A, conf_B, evals_A, evals_B, const_A, co
 
 
 def nearest_rows(X: np.ndarray, Y: np.ndarray, chunk: int = 512) -> tuple[np.ndarray, np.ndarray]:
-    """For every row of Y (m, k): index of the nearest row of X (n, k) and the squared
-    distance, exact in float64: a k-d tree up to 16 dimensions (its build is cheap, and ICP
-    queries few rows), core.nearest.CellIndex above (a one-level ball tree; of identical
-    rows the lowest index). The cells replaced a chunked float32 brute force that, on the
-    X Bot -> Y Bot embeddings (28K x 35K rows, k = 19 / 34 / 50), picked a farther row for
-    7.5 % / 1.9 % / 0.45 % of the queries and took 2.5-3.5 s of CPU where the cells take
-    0.5-1.1 s. chunk: unused (kept for callers)."""
+    """For every row of Y (m, k): index of the nearest row of X (n, k) (nearest_index) and the
+    squared distance. chunk: unused (kept for callers)."""
     X = np.asarray(X, float)
     Y = np.asarray(Y, float)
     if X.shape[1] <= 16:
@@ -155,10 +150,26 @@ def nearest_rows(X: np.ndarray, Y: np.ndarray, chunk: int = 512) -> tuple[np.nda
 
         d, idx = cKDTree(X).query(Y, k=1)
         return np.asarray(idx, np.int64), np.asarray(d, float) ** 2
+    idx = nearest_index(X, Y)
+    return idx, np.sum((X[idx] - Y) ** 2, axis=1)
+
+
+def nearest_index(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """(m,) index of the nearest row of X (n, k) for every row of Y (m, k), exact in float64:
+    a k-d tree up to 16 dimensions (its build is cheap, and ICP queries few rows),
+    core.nearest.CellIndex above (a one-level ball tree; of identical rows the lowest
+    index). The cells replaced a chunked float32 brute force that, on the X Bot -> Y Bot
+    embeddings (28K x 35K rows, k = 19 / 34 / 50), picked a farther row for 7.5 % / 1.9 % /
+    0.45 % of the queries and took 2.5-3.5 s of CPU where the cells take 0.5-1.1 s."""
+    X = np.asarray(X, float)
+    Y = np.asarray(Y, float)
+    if X.shape[1] <= 16:
+        from scipy.spatial import cKDTree
+
+        return np.asarray(cKDTree(X).query(Y, k=1)[1], np.int64)
     from .nearest import CellIndex
 
-    idx, _ = CellIndex(X).nearest(Y)
-    return idx, np.sum((X[idx] - Y) ** 2, axis=1)
+    return CellIndex(X).nearest(Y)[0]
 
 
 def spectral_embeddings(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -199,9 +210,9 @@ def pointwise_map(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray,
     span."""
     emb_A, emb_B = spectral_embeddings(C, phi_A, phi_B)
     if candidates_A is None:
-        return nearest_rows(emb_A, emb_B)[0]
+        return nearest_index(emb_A, emb_B)
     cand = np.asarray(candidates_A, np.int64)
-    return cand[nearest_rows(emb_A[cand], emb_B)[0]]
+    return cand[nearest_index(emb_A[cand], emb_B)]
 
 
 def spectral_icp(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, mass_B: np.ndarray | None = None,

@@ -77,11 +77,14 @@ class CellIndex:
         self.centres = X[centres]
         self.cc = xx[centres]
         label = np.empty(n, np.int64)
-        for a in range(0, n, 2048):
+
+        def nearest_centre(a):  # one block of rows (the blocks side by side: core.threads)
             G = self.centres @ X[a:a + 2048].T  # (s, b)
             G *= -2.0
             G += self.cc[:, None]
             label[a:a + 2048] = np.argmin(G, axis=0)
+
+        each(nearest_centre, range(0, n, 2048))
         dist = np.sqrt(row_norms2(X - self.centres[label]))
         self.order = np.argsort(label, kind="stable")  # distinct rows by cell
         self.X = X[self.order]
@@ -115,6 +118,26 @@ class CellIndex:
         order = np.argsort(home, kind="stable")
         bounds = np.flatnonzero(np.diff(home[order])) + 1
         return [g[a:a + GROUP_MAX] for g in np.split(order, bounds) for a in range(0, len(g), GROUP_MAX)]
+
+    def _home_cells(self, Y: np.ndarray, yy: np.ndarray):
+        """(groups, home (m,), Dc (m, n_cells)): _group_queries' groups, each query's nearest
+        centre and the lower bounds of _centre_distances, all from one pass over the centres."""
+        m = len(Y)
+        home = np.empty(m, np.int64)
+        Dc = np.empty((m, self.n_cells))
+        cmax = float(self.cc.max())
+
+        def block(a):  # one block of queries (the blocks side by side: core.threads)
+            D = squared_distances(Y[a:a + 2048], yy[a:a + 2048], self.centres, self.cc)
+            home[a:a + 2048] = np.argmin(D, axis=1)
+            D -= rounding_margin(yy[a:a + 2048], cmax)[:, None]
+            np.sqrt(np.maximum(D, 0.0, out=D), out=Dc[a:a + 2048])
+
+        each(block, range(0, m, 2048))
+        order = np.argsort(home, kind="stable")
+        bounds = np.flatnonzero(np.diff(home[order])) + 1
+        groups = [g[a:a + GROUP_MAX] for g in np.split(order, bounds) for a in range(0, len(g), GROUP_MAX)]
+        return groups, home, Dc
 
     def _groups(self, Y: np.ndarray, yy: np.ndarray):
         """Yield (q, Dc): the groups of _group_queries and their queries' distances to every
@@ -170,15 +193,16 @@ class CellIndex:
             best = np.maximum(yy - 2.0 * np.einsum("ij,ij->i", Y, self.X[pos]) + self.xx[pos], 0.0)
             arg = pos
 
+        groups, home, Dc = self._home_cells(Y, yy)
+
         def search(q):  # one group of queries (they touch only their own best / arg)
-            Dc = self._centre_distances(Y[q], yy[q])
             if hint is None:  # the home cell (nearest centre) gives an upper bound per query
-                self._scan(Y, yy, q, self._members(np.array([int(np.argmin(Dc[0]))])), best, arg)
+                self._scan(Y, yy, q, self._members(home[q[:1]]), best, arg)
             r = np.sqrt(best[q])[:, None] * (1 + _SLACK)
-            self._scan(Y, yy, q, self._members(np.flatnonzero(((Dc - self.radius[None, :]) <= r).any(axis=0))),
+            self._scan(Y, yy, q, self._members(np.flatnonzero(((Dc[q] - self.radius[None, :]) <= r).any(axis=0))),
                        best, arg)
 
-        each(search, self._group_queries(Y, yy))  # the groups side by side (core.threads)
+        each(search, groups)  # the groups side by side (core.threads)
         return self.first[self.order[arg]], best
 
     def position_of_row(self, rows: np.ndarray) -> np.ndarray:

@@ -25,6 +25,7 @@ from .laplacian import weld_mesh
 from .mesh import Mesh
 from .motion import ring_matrix
 from .pointmap import precise_map
+from .threads import each
 
 MIN_PIECE = 10  # vertices: smaller pieces are left as they are
 MIN_FLATNESS = 0.15  # smallest / largest spread of a piece for its handedness to be defined
@@ -65,14 +66,16 @@ def aligned_stack(A: Collection, B: Collection, pairs, base_pair, rows_B: np.nda
     tri, bary = images
     faces = A.shapes[ia].faces[tri]
     s0 = np.sqrt(max(A.shapes[ia].total_area(), 1e-300))
-    cols = []
-    for a, b in pairs:
-        XA = A.shapes[int(a)].vertices[A.map_between(ia, int(a))]  # A's pose a at the base's vertices
-        XB = B.shapes[int(b)].vertices[B.map_between(ib, int(b))]
+
+    def moved(pair):  # one pair's columns (the pairs side by side: core.threads)
+        a, b = (int(x) for x in pair)
+        XA = A.shapes[a].vertices[A.map_between(ia, a)]  # A's pose a at the base's vertices
+        XB = B.shapes[b].vertices[B.map_between(ib, b)]
         Y = np.einsum("nk,nkd->nd", bary, XA[faces])
         s, R, t = proper_similarity(XB[rows_B], Y, weights)
-        cols.append((s * XB @ R.T + t - XA.mean(0)) / s0)
-    return np.concatenate(cols, axis=1)
+        return (s * XB @ R.T + t - XA.mean(0)) / s0
+
+    return np.concatenate(each(moved, pairs), axis=1)
 
 
 PAIR_SLACK = 0.1  # a pair whose pose residual exceeds the best of its row or column by more is dropped
