@@ -29,6 +29,7 @@ import numpy as np
 
 from .collection import Collection
 from .pose_alignment import proper_similarity
+from .threads import each
 
 MAX_CANDIDATES = 3  # base pairs whose maps are built and compared (the matching's first)
 MAX_VERTICES = 12000  # above this on either base shape only the matching's base pair is mapped
@@ -63,16 +64,17 @@ def pose_fit_residual(A: Collection, B: Collection, base_pair, triangles: np.nda
     faces = A.shapes[ia].faces[np.asarray(triangles)[rows]]
     bary = np.asarray(barycentric)[rows]
     w = np.ones(len(rows))
-    out = []
-    for a, b in pairs:
-        a, b = int(a), int(b)
+
+    def residual(pair):  # one pair's (the pairs side by side: core.threads)
+        a, b = (int(x) for x in pair)
         XA = A.shapes[a].vertices[A.map_between(ia, a)]
         XB = B.shapes[b].vertices[B.map_between(ib, b)][rows]
         Y = np.einsum("nk,nkd->nd", bary, XA[faces])
         s, R, t = proper_similarity(XB, Y, w)
         r = np.sqrt(np.mean(np.sum((s * XB @ R.T + t - Y) ** 2, axis=1)))
-        out.append(r / np.sqrt(max(A.shapes[a].total_area(), 1e-300)))
-    return float(np.mean(out))
+        return r / np.sqrt(max(A.shapes[a].total_area(), 1e-300))
+
+    return float(np.mean(each(residual, pairs)))
 
 
 def searches_base(A: Collection, B: Collection, match, max_vertices: int = MAX_VERTICES) -> bool:

@@ -227,6 +227,19 @@ def project_near(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, start: np.nd
     return face, bary
 
 
+def on_faces(faces: np.ndarray, face: np.ndarray, bary: np.ndarray, values: np.ndarray,
+             chunk: int = 4096) -> np.ndarray:
+    """(n, d): values (n_v, d) at the points (face (n,) into faces (m, 3), barycentric (n, 3)),
+    the chunks of points side by side (core.threads; each row the same numbers as one einsum)."""
+    out = np.empty((len(face), values.shape[1]))
+
+    def part(s):
+        out[s:s + chunk] = np.einsum("nk,nkd->nd", bary[s:s + chunk], values[faces[face[s:s + chunk]]])
+
+    each(part, range(0, len(face), chunk))
+    return out
+
+
 def per_welded(weld: np.ndarray, fn, *rows):
     """fn(*rows) (each array with one row per vertex of a mesh) computed once per welded
     vertex (weld (n,): core.laplacian.weld_mesh's) when every array is the same on all
@@ -314,7 +327,7 @@ def guided_pointmap(mesh_A: Mesh, mesh_B: Mesh, emb_A: np.ndarray, emb_B: np.nda
     if stack_A is None or smooth_rings <= 0:
         return g.original_face[face], bary
     sw = stack_A[g.rep]
-    P = np.einsum("nk,nkd->nd", bary, sw[g.faces[face]])
+    P = per_welded(wB.weld, lambda f_, b_: on_faces(g.faces, f_, b_, sw), face, bary)
     # the step spans `smooth_rings` of B's edges (one of A's, when A is the coarser, smoothed
     # more and collapsed more: Soldier -> Michelle 43 % -> 47 % of B's triangles)
     X = smooth_on(mesh_B, P, smooth_rings * mean_edge(mesh_B), wB)
@@ -323,8 +336,9 @@ def guided_pointmap(mesh_A: Mesh, mesh_B: Mesh, emb_A: np.ndarray, emb_B: np.nda
     if guard is not None:
         gA, gB = ew[:, guard], emb_B[:, guard]
 
-        def off(f_, b_):
-            return np.linalg.norm(np.einsum("nk,nkd->nd", b_, gA[g.faces[f_]]) - gB, axis=1)
+        def off(f_, b_):  # distance in the guarded columns of each point from its vertex of B
+            return per_welded(wB.weld, lambda f, b, y: np.linalg.norm(on_faces(g.faces, f, b, gA) - y, axis=1),
+                              f_, b_, gB)
 
         r0, r1 = off(face, bary), off(face1, bary1)
         keep = r1 > r0 * (1 + GUARD_SLACK) + GUARD_SLACK * np.sqrt(np.mean(np.sum(gB * gB, axis=1)))

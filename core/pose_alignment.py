@@ -94,13 +94,17 @@ def pose_residuals(A: Collection, B: Collection, base_pair, rows_B: np.ndarray, 
     shapes_B = range(len(B.shapes)) if shapes_B is None else shapes_B
     XBs = [B.shapes[int(b)].vertices[B.map_between(ib, int(b))][rows_B] for b in shapes_B]
     w = np.ones(len(rows_B))
-    out = np.empty((len(shapes_A), len(XBs)))
-    for i, a in enumerate(shapes_A):
+
+    def row(a):  # the residuals of A's shape a (the rows side by side: core.threads)
         XA = A.shapes[int(a)].vertices[A.map_between(ia, int(a))]
         Y = np.einsum("nk,nkd->nd", bary, XA[faces])
+        out = np.empty(len(XBs))
         for j, XB in enumerate(XBs):
             s, R, t = proper_similarity(XB, Y, w)
-            out[i, j] = np.sqrt(np.mean(np.sum((s * XB @ R.T + t - Y) ** 2, axis=1)))
+            out[j] = np.sqrt(np.mean(np.sum((s * XB @ R.T + t - Y) ** 2, axis=1)))
+        return out
+
+    out = np.array(each(row, shapes_A), float).reshape(len(shapes_A), len(XBs))
     return out / np.sqrt(max(A.shapes[ia].total_area(), 1e-300))
 
 
