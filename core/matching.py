@@ -50,7 +50,7 @@ from .errors import CollectionError
 from .extrinsic_difference import extrinsic_differences
 from .joint_procrustes import joint_match
 from .laplacian import SpectralCache, mesh_key
-from .procrustes import normalized_error, procrustes_match
+from .procrustes import normalized_error
 from .progress import report
 from .round_memo import memo_of
 from .selection import NullCache, SelectionScore, gated
@@ -58,6 +58,7 @@ from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, shape_differences
 from .solver_import import prefetch as prefetch_solver
 from .threads import side_by_side
+from .warm_workers import certificate, idle_count
 
 MAX_BASE_ITERATIONS = 6
 MAX_PROBES = 2  # when re-selection stalls, probes of the next-closest matched pair
@@ -226,8 +227,8 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         timings["shape_differences"] += time.perf_counter() - t0
         return out
 
-    if certify:  # the certificate's cvxpy imported on a thread meanwhile (core.solver_import)
-        prefetch_solver()
+    if certify and not idle_count(solver=True):  # the certificate's cvxpy imported on a thread meanwhile
+        prefetch_solver()  # (core.solver_import), unless a warm worker has it (core.warm_workers)
     rounds = []  # (base, chosen Alignment, {kind: Alignment})
     history = []
     probing, probes = False, 0
@@ -328,7 +329,7 @@ def _certify(chosen: Alignment) -> None:
     the answer - bound) and its solution seeds the rounding. A single-operator answer is
     replaced when the certified rounding is better; a combined answer is re-searched from
     the certified assignment too and the better combined objective is kept."""
-    cert = procrustes_match(chosen.P, chosen.Q, certify=True)
+    cert = certificate(chosen.P, chosen.Q)  # procrustes_match(P, Q, certify=True), in a warm worker if one is idle
     if not chosen.weights or max(chosen.weights.values()) >= 1.0:  # one operator
         if cert.objective <= chosen.procrustes.objective + 1e-12:
             chosen.procrustes = cert

@@ -9,7 +9,9 @@ The workers run this very core (loaded from its folder under a private package n
 same arrays, so the operators are the same as built here, bit for bit; a worker that fails
 (or is not available) only means its share is built here. SHAPECOLL_WORKERS sets how many
 processes share the work (this one included; default: the CPU count, at most MAX_WORKERS;
-1 builds everything here).
+1 builds everything here). Where workers were started ahead (core.warm_workers: the batch
+starts them while it samples the frames), an idle one takes a share or a BasisPrefetch
+instead of a new process, with no start-up to wait for.
 """
 from __future__ import annotations
 
@@ -321,13 +323,55 @@ class BasisPrefetch:
             cache.stats["eigenbasis_s"] += time.perf_counter() - t0
 
 
+class BasisThread:
+    """The Laplace operator and first k eigenpairs of one mesh built on a thread of this
+    process (core.proxy: A's full base shape while the certificate runs in a warm worker,
+    core.warm_workers, and this process would only wait for it). Built as SpectralCache.basis
+    builds them (its cached operator if it has one); `into(cache)` waits and stores both (the
+    wait counted in cache.stats), or does nothing when the thread failed (the
+    cache then builds them as usual, raising their error)."""
+
+    def __init__(self, mesh: Mesh, cache, k: int):
+        import threading
+
+        self.mesh, self.k, self.result = mesh, k, None
+        op = cache.cached_operator(mesh)
+        self._thread = threading.Thread(target=self._run, args=(op, cache.kind), name="shapecoll-basis", daemon=True)
+        self._thread.start()
+
+    def _run(self, op, kind) -> None:
+        try:
+            op = laplace_operator(self.mesh, kind=kind) if op is None else op
+            self.result = (op, spectral_basis(op, self.k))
+        except Exception:
+            self.result = None
+
+    def into(self, cache) -> bool:
+        """Wait for the thread (the wait counted in cache.stats["eigenbasis_s"], as BasisPrefetch's)
+        and store its operator and basis in `cache`; True when they were stored."""
+        t0 = time.perf_counter()
+        self._thread.join()
+        cache.stats["eigenbasis_s"] += time.perf_counter() - t0
+        if self.result is None:
+            return False
+        cache.store(self.mesh, *self.result)
+        return True
+
+
 def _start_worker(meshes: list[Mesh], kind: str, folder: Path, tag: str, k: int | None = None):
-    """Popen of a worker building `meshes` (None when it cannot be started)."""
+    """Popen of a worker building `meshes` (None when it cannot be started); an idle warm
+    worker's WarmJob (core.warm_workers: the same files) when there is one."""
     inputs = folder / f"{tag}_in.npz"
     arrays = {}
     for i, m in enumerate(meshes):
         arrays[f"v{i}"], arrays[f"f{i}"] = m.vertices, m.faces
     np.savez(inputs, **arrays)
+    from . import warm_workers
+
+    warm = warm_workers.take()  # started ahead (core.warm_workers): no imports to wait for
+    if warm is not None:
+        return warm.submit({"do": "operators", "inputs": str(inputs), "outputs": str(folder / tag), "kind": kind,
+                            "k": None if k is None else int(k)})
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
     core_dir = str(Path(__file__).resolve().parent)
@@ -381,7 +425,10 @@ def build_operators(meshes: list[Mesh], kind: str = "auto", workers: int | None 
             ops[i] = laplace_operator(meshes[i], kind=kind)
             report(progress, stage, (i + 1) / n)
         return ops
-    shares = split_shares(rest, n_proc, per_op)
+    from .warm_workers import idle_count
+
+    # warm workers (core.warm_workers) have no start-up to make up for
+    shares = split_shares(rest, n_proc, per_op, 0.0 if idle_count() >= n_proc - 1 else None)
     with tempfile.TemporaryDirectory(prefix="shapecoll_ops_") as tmp:
         folder = Path(tmp)
         procs = [(f"w{j}", _start_worker([meshes[i] for i in share], kind, folder, f"w{j}"), share)

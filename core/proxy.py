@@ -17,6 +17,10 @@ first shape has more than PROXY_ABOVE welded vertices, `match_with_proxies`
    E = G^T E_p G, conformal R = D^+ G^T D_p R_p G (the base shape's own differences exact).
    The dense map (core.correspondence) then runs on the full meshes from these bases.
 
+Once the base pair is final (match_collections' on_base), B's full base eigenbasis is built in
+a worker process (core.operator_pool.BasisPrefetch) and, when a warm worker will certify
+(core.warm_workers), A's on a thread here meanwhile (operator_pool.BasisThread).
+
 Collections whose shapes do not share the first shape's faces, or that are small, are
 matched as they are. MatchResult.timings_s: shape_differences includes the decimation and
 the lift (with their Laplacians / eigenbases in laplacians / eigenbases; "proxy": the
@@ -35,10 +39,11 @@ from .collection import Collection
 from .functional_maps import welded_vertex_map
 from .laplacian import SpectralCache, mesh_key, weld_mesh
 from .mesh import Mesh
-from .operator_pool import BasisPrefetch
+from .operator_pool import BasisPrefetch, BasisThread
 from .resampling import decimated
 from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, inverse_eigenvalues
+from .warm_workers import idle_count
 
 PROXY_VERTICES = 4000  # welded vertices of a matching proxy (6000 before: X Bot -> Y Bot's base map, with and
 # without the rig, bit-identical at 4000, 12/12, the same base pair; 3000 moved the base pair)
@@ -131,12 +136,15 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
         return match_collections(A, B, settings, cache=cache, progress=progress, **kwargs)
     t_proxy = time.perf_counter() - t0
     prefetch = []  # B's full base eigenbasis, started in a worker once the base pair is final
+    own = []  # A's, on a thread here while a warm worker certifies (core.warm_workers)
 
     def on_base(pair):
         if lift and pa is not None and pb is not None:
             mb, ma, k = B.shapes[int(pair[1])], A.shapes[int(pair[0])], int(settings.k1)
             if not cache.has_basis(mb, k) and not cache.has_basis(ma, k) and mesh_key(mb) != mesh_key(ma):
                 prefetch.append(BasisPrefetch.start(mb, cache.kind, k))
+                if kwargs.get("certify", True) and idle_count(solver=True):
+                    own.append(BasisThread(ma, cache, k))
         if kwargs.get("on_base") is not None:
             kwargs["on_base"](pair)
 
@@ -146,6 +154,8 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
         stats0 = dict(cache.stats)
         t0 = time.perf_counter()
         out = copy.copy(m)
+        for b in own:
+            b.into(cache)
         if lift and pa is not None:
             out.differences_a = lifted_differences(A, pa, m.differences_a, cache)
     except BaseException:  # a failure or a cancel (progress) stops the worker too

@@ -129,6 +129,10 @@ class SpectralCache:
             self.stats["laplacian_n"] += 1
         return self._ops[key]
 
+    def cached_operator(self, mesh: Mesh) -> LaplaceOperator | None:
+        """The operator of `mesh` if it is cached (nothing is built)."""
+        return self._ops.get(mesh_key(mesh))
+
     def operators(self, meshes, progress=None) -> list[LaplaceOperator]:
         """operator(m) for every mesh; the missing ones built together, shared with worker
         processes when there are many (core.operator_pool; the same operators either way)."""

@@ -114,7 +114,7 @@ def _modules(pkg) -> SimpleNamespace:
                            run_report=mod("run_report"), store=mod("store"),
                            transaction=mod("transaction"), errors=mod("core.errors"),
                            outputs=mod("core.outputs"), settings=mod("core.settings"),
-                           rig_pose_generator=mod("core.rig_pose_generator"))
+                           rig_pose_generator=mod("core.rig_pose_generator"), warm_workers=mod("core.warm_workers"))
 
 
 MAP_STAGES = ("inter-map", "point-to-point map")  # core progress stages of the dense map itself
@@ -135,7 +135,17 @@ def compute(plan: Plan, mods, context) -> Computed:
     UV write-back against the samples, say on stderr when the run falls into two-shape mode,
     then run the core (the long part). With --uv, once the core reports the dense map's base
     pair and starts its own search, the write-back's map-free work (core.uv_prepare) starts on
-    a thread (Computed.uv_prepare; write_into_scene waits for it)."""
+    a thread (Computed.uv_prepare; write_into_scene waits for it). The core's worker processes
+    start first and import while the frames are sampled (core.warm_workers); they are closed
+    when the core is done."""
+    mods.warm_workers.start(solver=not plan.static)  # the certificate's cvxpy in one of them
+    try:
+        return _compute(plan, mods, context)
+    finally:
+        mods.warm_workers.stop()
+
+
+def _compute(plan: Plan, mods, context) -> Computed:
     ops_run = mods.ops_run
     generation = None
     if plan.static_method == "rig":

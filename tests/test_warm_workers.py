@@ -1,0 +1,103 @@
+"""core.warm_workers: workers started ahead give what this process computes, bit for bit, and
+whatever they cannot do is done here."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+import synthetic_shapes
+from core import operator_pool, warm_workers
+from core.laplacian import SpectralCache, spectral_basis
+from core.mesh import Mesh
+from core.procrustes import procrustes_match
+
+
+def meshes(n: int) -> list[Mesh]:
+    base = synthetic_shapes.blob(3)
+    rng = np.random.default_rng(0)
+    return [Mesh(base.vertices * rng.uniform(0.7, 1.4, 3), base.faces, name=f"blob{i}") for i in range(n)]
+
+
+def same_operator(a, b) -> bool:
+    return ((a.stiffness != b.stiffness).nnz == 0 and np.array_equal(a.mass, b.mass) and a.kind == b.kind
+            and np.array_equal(a.weld, b.weld) and a.n_components == b.n_components and a.scale == b.scale)
+
+
+def same_result(a, b) -> bool:
+    """Two ProcrustesResults equal in every field but the timings."""
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if f.name != "timings_s" and not (np.array_equal(x, y, equal_nan=True) if isinstance(x, (np.ndarray, float))
+                                          else x == y):
+            return False
+    return True
+
+
+def embedding_pair(seed: int = 3):
+    rng = np.random.default_rng(seed)
+    P = rng.normal(size=(5, 10))
+    Q = np.linalg.qr(rng.normal(size=(5, 5)))[0] @ P[:, rng.permutation(10)] + 0.02 * rng.normal(size=(5, 10))
+    return P, Q
+
+
+@pytest.fixture
+def warm(monkeypatch):
+    monkeypatch.setenv("SHAPECOLL_WORKERS", "2")
+    yield warm_workers
+    warm_workers.stop()
+
+
+def test_warm_workers_build_and_certify_what_is_built_here(warm, monkeypatch):
+    assert warm.start(solver=True) == 2 and warm.idle_count() == 2 and warm.idle_count(solver=True) == 1
+    ms = meshes(5)
+    monkeypatch.setattr(operator_pool, "PARALLEL_MIN_SECONDS", 0.0)  # share even this little work
+    jobs = []
+    real = operator_pool._start_worker
+    monkeypatch.setattr(operator_pool, "_start_worker", lambda *a: jobs.append(real(*a)) or jobs[-1])
+    ops = operator_pool.build_operators(ms, "point_cloud", workers=2)
+    assert [type(j).__name__ for j in jobs] == ["WarmJob"] and jobs[0].returncode == 0
+    assert all(same_operator(a, operator_pool.laplace_operator(m, kind="point_cloud")) for a, m in zip(ops, ms))
+    assert warm.idle_count() == 2  # back among the idle ones
+    # BasisPrefetch takes the same worker (not the solver's): the basis built here, bit for bit
+    cache = SpectralCache("point_cloud")
+    job = operator_pool.BasisPrefetch.start(ms[1], "point_cloud", 12)
+    assert type(job.proc).__name__ == "WarmJob" and job.proc.worker.solver is False and warm.idle_count() == 1
+    assert job.into(cache)
+    here = spectral_basis(operator_pool.laplace_operator(ms[1], kind="point_cloud"), 12)
+    got = cache.basis(ms[1], 12)
+    assert np.array_equal(got.eigenvectors, here.eigenvectors) and np.array_equal(got.eigenvalues, here.eigenvalues)
+    # the certificate in the worker that imported cvxpy: procrustes_match's result in every field
+    P, Q = embedding_pair()
+    cert = warm.certificate(P, Q)
+    assert np.isfinite(cert.lower_bound) and same_result(cert, procrustes_match(P, Q, certify=True))
+    procs = [w.proc for w in warm._idle]
+    assert warm.idle_count() == 2
+    warm.stop()
+    assert warm.idle_count() == 0 and all(p.poll() is not None for p in procs)
+
+
+def test_what_no_worker_can_do_is_done_here(warm, monkeypatch):
+    """A worker that died: the certificate is computed here (the same result) and the worker
+    is dropped; a cancelled job ends its worker; a basis thread gives the cache's basis; on a
+    loaded machine or with SHAPECOLL_WORKERS=1 nothing starts."""
+    P, Q = embedding_pair(4)
+    assert warm.start(n=1, solver=True) == 2
+    solver = [w for w in warm._idle if w.solver][0]
+    solver.proc.kill()
+    solver.proc.wait()
+    assert warm.take(solver=True) is None and warm.idle_count() == 1
+    assert same_result(warm.certificate(P, Q), procrustes_match(P, Q, certify=True))
+    m = meshes(1)[0]
+    job = operator_pool.BasisPrefetch.start(m, "mesh", 4)
+    assert type(job.proc).__name__ == "WarmJob"
+    job.cancel()
+    assert job.proc.worker.proc.poll() is not None and warm.idle_count() == 0
+    cache = SpectralCache("mesh")
+    assert operator_pool.BasisThread(m, cache, 6).into(cache) and cache.has_basis(m, 6)
+    here = spectral_basis(operator_pool.laplace_operator(m, kind="mesh"), 6)
+    assert np.array_equal(cache.basis(m, 6).eigenvectors, here.eigenvectors)
+    monkeypatch.setenv("SHAPECOLL_WORKERS", "1")
+    assert warm.start() == 0
+    monkeypatch.delenv("SHAPECOLL_WORKERS")
+    monkeypatch.setattr(operator_pool, "core_free", lambda: False)
+    assert warm.start() == 0 and warm.take() is None
