@@ -55,21 +55,24 @@ def serve(solver: bool) -> int:
     answers = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
     sys.stdout = sys.stderr
-    import robust_laplacian  # noqa: F401
-    import scipy.sparse.linalg  # noqa: F401
-
-    from . import operator_pool, solver_import  # noqa: F401
     if solver:
-        from . import procrustes  # noqa: F401
+        from . import procrustes, solver_import  # noqa: F401
 
         solver_import.DEFER_SCIPY = True  # this process runs nothing but this core
         solver_import.cvxpy()
+    else:
+        import robust_laplacian  # noqa: F401
+        import scipy.sparse.linalg  # noqa: F401
+
+        from . import operator_pool  # noqa: F401
     print("ready", file=answers, flush=True)
     for line in sys.stdin:
         job = json.loads(line)
         try:
             if job["do"] == "operators":
-                operator_pool.worker_main(job["inputs"], job["outputs"], job["kind"], job.get("k"))
+                from .operator_pool import worker_main
+
+                worker_main(job["inputs"], job["outputs"], job["kind"], job.get("k"))
             elif job["do"] == "certify":
                 _certify_files(job["inputs"], job["outputs"])
             else:
@@ -222,13 +225,13 @@ def start(n: int | None = None, solver: bool = True) -> int:
 
 
 def take(solver: bool = False) -> WarmWorker | None:
-    """An idle started worker (with `solver`: one that imported cvxpy; without: preferably
-    one that did not), removed from the idle ones; None when there is none."""
+    """An idle started worker, removed from the idle ones: with `solver` one that imported
+    cvxpy (kept for the certificate), without one that did not; None when there is none."""
     with _lock:
         for w in list(_idle):
             if not w.alive():
                 _idle.remove(w)
-        pick = [w for w in _idle if w.solver] if solver else sorted(_idle, key=lambda w: w.solver)
+        pick = [w for w in _idle if w.solver == solver]
         if not pick:
             return None
         _idle.remove(pick[0])
@@ -236,9 +239,10 @@ def take(solver: bool = False) -> WarmWorker | None:
 
 
 def idle_count(solver: bool = False) -> int:
-    """How many started workers are idle (with `solver`: of those that imported cvxpy)."""
+    """How many started workers are idle: with `solver` of those that imported cvxpy, without
+    of the others (what `take` would hand out)."""
     with _lock:
-        return sum(1 for w in _idle if w.alive() and (w.solver or not solver))
+        return sum(1 for w in _idle if w.alive() and w.solver == solver)
 
 
 def stop() -> None:

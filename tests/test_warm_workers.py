@@ -48,7 +48,7 @@ def warm(monkeypatch):
 
 
 def test_warm_workers_build_and_certify_what_is_built_here(warm, monkeypatch):
-    assert warm.start(solver=True) == 2 and warm.idle_count() == 2 and warm.idle_count(solver=True) == 1
+    assert warm.start(solver=True) == 2 and warm.idle_count() == 1 and warm.idle_count(solver=True) == 1
     ms = meshes(5)
     monkeypatch.setattr(operator_pool, "PARALLEL_MIN_SECONDS", 0.0)  # share even this little work
     jobs = []
@@ -57,11 +57,12 @@ def test_warm_workers_build_and_certify_what_is_built_here(warm, monkeypatch):
     ops = operator_pool.build_operators(ms, "point_cloud", workers=2)
     assert [type(j).__name__ for j in jobs] == ["WarmJob"] and jobs[0].returncode == 0
     assert all(same_operator(a, operator_pool.laplace_operator(m, kind="point_cloud")) for a, m in zip(ops, ms))
-    assert warm.idle_count() == 2  # back among the idle ones
+    assert warm.idle_count() == 1  # back among the idle ones
     # BasisPrefetch takes the same worker (not the solver's): the basis built here, bit for bit
     cache = SpectralCache("point_cloud")
     job = operator_pool.BasisPrefetch.start(ms[1], "point_cloud", 12)
-    assert type(job.proc).__name__ == "WarmJob" and job.proc.worker.solver is False and warm.idle_count() == 1
+    assert type(job.proc).__name__ == "WarmJob" and job.proc.worker.solver is False and warm.idle_count() == 0
+    assert warm.take() is None and warm.idle_count(solver=True) == 1  # the solver's is kept for the certificate
     assert job.into(cache)
     here = spectral_basis(operator_pool.laplace_operator(ms[1], kind="point_cloud"), 12)
     got = cache.basis(ms[1], 12)
@@ -71,9 +72,9 @@ def test_warm_workers_build_and_certify_what_is_built_here(warm, monkeypatch):
     cert = warm.certificate(P, Q)
     assert np.isfinite(cert.lower_bound) and same_result(cert, procrustes_match(P, Q, certify=True))
     procs = [w.proc for w in warm._idle]
-    assert warm.idle_count() == 2
+    assert warm.idle_count() == 1 and warm.idle_count(solver=True) == 1 and len(procs) == 2
     warm.stop()
-    assert warm.idle_count() == 0 and all(p.poll() is not None for p in procs)
+    assert warm.idle_count() == warm.idle_count(solver=True) == 0 and all(p.poll() is not None for p in procs)
 
 
 def test_what_no_worker_can_do_is_done_here(warm, monkeypatch):
