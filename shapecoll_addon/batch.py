@@ -39,7 +39,8 @@ rig_pose_matches_identity (whether the matching paired every generated pose with
 when not, the dense map is built on the known pairing: rig_pose_pairing "given"),
 rig_pose_matches, rig_pose_matching_alignment_error (alignment_error is then the one of the
 known pairing), pose_spread and rig_pose_generation (candidates, rejected, posed bones), time_s (seconds per stage: the core's
-core.pipeline.STAGES, compute, sample, uv_transfer, total); on a failure it is written too,
+core.pipeline.STAGES, compute, sample, uv_transfer (with uv_prepare_wait: the part of it spent waiting
+for the write-back's map-free work started beside the dense map), total); on a failure it is written too,
 with "error" (the message) and "stage" (where it failed).
 
 A run is four steps, each a function (other options plug into them):
@@ -192,6 +193,7 @@ def write_into_scene(plan: Plan, c: Computed, mods, context) -> None:
             t0 = time.perf_counter()
             if c.uv_prepare is not None:
                 c.uv_prepare.join()  # its answers are kept by content: transfer_uvs finds them
+                report["time_s"]["uv_prepare_wait"] = round(time.perf_counter() - t0, 3)
             uv_report = mods.uv.transfer_uvs(context, plan.source, plan.target, plan.uv, c.pointmap,
                                              new_name=plan.uv_new, source_sample=c.sample_a,
                                              target_sample=c.sample_b, smooth_map=plan.uv_smooth)
