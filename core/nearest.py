@@ -27,6 +27,8 @@ from .threads import each
 
 GROUP_MAX = 256  # queries compared with their candidate cells in one product
 _SLACK = 1e-9  # relative slack of the pruning tests
+KEEP_BOUNDS = 1 << 23  # query-to-centre bounds CellIndex.nearest keeps for all queries at once (64 MB;
+# X Bot -> Y Bot's largest guided search: 27850 x 179 = 5.0M)
 ROUNDING = 1e-11  # squared distances from dot products are trusted to ROUNDING * (|y|^2 + |x|^2)
 
 
@@ -120,18 +122,22 @@ class CellIndex:
         return [g[a:a + GROUP_MAX] for g in np.split(order, bounds) for a in range(0, len(g), GROUP_MAX)]
 
     def _home_cells(self, Y: np.ndarray, yy: np.ndarray):
-        """(groups, home (m,), Dc (m, n_cells)): _group_queries' groups, each query's nearest
-        centre and the lower bounds of _centre_distances, all from one pass over the centres."""
+        """(groups, home (m,), Dc (m, n_cells) or None): _group_queries' groups, each query's
+        nearest centre and the lower bounds of _centre_distances, all from one pass over the
+        centres; Dc None (each group reads its own, _centre_distances) when it would hold more
+        than KEEP_BOUNDS numbers (memory: a 50K-vertex query set against 447 cells is 22M)."""
         m = len(Y)
         home = np.empty(m, np.int64)
-        Dc = np.empty((m, self.n_cells))
+        keep = m * self.n_cells <= KEEP_BOUNDS
+        Dc = np.empty((m, self.n_cells)) if keep else None
         cmax = float(self.cc.max())
 
         def block(a):  # one block of queries (the blocks side by side: core.threads)
             D = squared_distances(Y[a:a + 2048], yy[a:a + 2048], self.centres, self.cc)
             home[a:a + 2048] = np.argmin(D, axis=1)
-            D -= rounding_margin(yy[a:a + 2048], cmax)[:, None]
-            np.sqrt(np.maximum(D, 0.0, out=D), out=Dc[a:a + 2048])
+            if keep:
+                D -= rounding_margin(yy[a:a + 2048], cmax)[:, None]
+                np.sqrt(np.maximum(D, 0.0, out=D), out=Dc[a:a + 2048])
 
         each(block, range(0, m, 2048))
         order = np.argsort(home, kind="stable")
@@ -196,10 +202,11 @@ class CellIndex:
         groups, home, Dc = self._home_cells(Y, yy)
 
         def search(q):  # one group of queries (they touch only their own best / arg)
+            Dq = self._centre_distances(Y[q], yy[q]) if Dc is None else Dc[q]
             if hint is None:  # the home cell (nearest centre) gives an upper bound per query
                 self._scan(Y, yy, q, self._members(home[q[:1]]), best, arg)
             r = np.sqrt(best[q])[:, None] * (1 + _SLACK)
-            self._scan(Y, yy, q, self._members(np.flatnonzero(((Dc[q] - self.radius[None, :]) <= r).any(axis=0))),
+            self._scan(Y, yy, q, self._members(np.flatnonzero(((Dq - self.radius[None, :]) <= r).any(axis=0))),
                        best, arg)
 
         each(search, groups)  # the groups side by side (core.threads)

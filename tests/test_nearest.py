@@ -66,3 +66,19 @@ def test_a_hint_bounds_the_search_and_keeps_the_answers():
         i2, e2 = index.nearest(Y, hint=hint)
         assert np.array_equal(i2, idx)
         np.testing.assert_allclose(e2, d2, atol=1e-10)
+
+
+def test_bounds_kept_or_read_per_group_give_the_same_answers(monkeypatch):
+    import core.nearest as nearest
+
+    X = surface_embedding(40, 30, seed=6)
+    X[1000:1100] = X[0:100]
+    rng = np.random.default_rng(7)
+    Y = X[rng.integers(0, len(X), 5000)] + 0.05 * rng.standard_normal((5000, 30))
+    D = ((Y[:, None, :] - X[None, :, :]) ** 2).sum(-1)
+    index = CellIndex(X)
+    kept, _ = index.nearest(Y)  # 5000 x 80 bounds kept at once
+    monkeypatch.setattr(nearest, "KEEP_BOUNDS", 0)  # each group reads its own
+    per_group, _ = index.nearest(Y)
+    assert np.array_equal(kept, np.argmin(D, axis=1))
+    assert np.array_equal(per_group, kept)
