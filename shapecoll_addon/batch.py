@@ -158,16 +158,21 @@ def _compute(plan: Plan, mods, context) -> Computed:
     if plan.uv:  # every refusal of the UV write-back that does not need the map, before the work
         mods.uv.check_transfer(context, plan.source, plan.target, plan.uv, plan.uv_new, source_sample=sa,
                                target_sample=sb)
-    for sample in (sa, sb):  # their records (stored by write_into_scene) are packed while the core computes
-        mods.store.pack_in_background(sample)
     why = ops_run.two_shape_reason(sa, sb, plan.static)
     if why is not None and not plan.static:
         print(f"shapecoll: note: {why}", file=sys.stderr, flush=True)
         plan.notes.append(why)
     cache = ops_run.spectral_cache(context.scene.name_full, plan.settings.laplacian)
-    base, prepared = [], []
+    base, prepared, packed = [], [], []
 
     def progress(stage, fraction):
+        # the samples' records (stored by write_into_scene) packed beside the dense map's own search
+        # too, not right after sampling, where the proxies keep both cores busy (store.save_sample
+        # packs what was not packed by then)
+        if not packed and stage in MAP_STAGES:
+            packed.append(True)
+            for sample in (sa, sb):
+                mods.store.pack_in_background(sample)
         # the UV write-back's map-free work (core.uv_prepare) beside the dense map's own search,
         # which leaves a core free (the guides before it keep both busy)
         if plan.uv and base and not prepared and stage in MAP_STAGES:
