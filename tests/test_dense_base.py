@@ -73,6 +73,24 @@ def _scored(A, res, gt_file: Path) -> float:
     return out[0]
 
 
+def test_a_single_base_pair_is_told_before_its_map_is_built(monkeypatch):
+    """own_base(on_base_pair=): with one candidate (here one matched pair) the caller hears the
+    pair before the map is built (what core.uv_prepare's warm-up starts from), once."""
+    calls = []
+    monkeypatch.setattr(dense_base, "pose_fit_residual", lambda *a, **k: 0.25)
+    match = SimpleNamespace(matches=[(2, 3)], pair_distances=[0.0], base_pair=(2, 3))
+
+    def build(m):
+        calls.append(("build", tuple(m.base_pair)))
+        return SimpleNamespace(base_map=SimpleNamespace(triangles=None, barycentric=None), base_pair=(2, 3),
+                               timings_s={})
+
+    res = dense_base.own_base(None, None, match, MethodSettings(), SimpleNamespace(stats={}), build,
+                              on_base_pair=lambda p: calls.append(("told", p)))
+    assert calls == [("told", (2, 3)), ("build", (2, 3))]
+    assert res.dense_base_pair == (2, 3) and not res.dense_base_searched
+
+
 def test_lion_to_cat_on_its_own_base_pair_meets_the_clean_mesh_goal():
     """The matching ends on (4, 4) (score_p2p 0.0222 there); the dense map tries the
     matching's pair and the next MAX_CANDIDATES - 1 by pair distance, keeps the map whose
@@ -81,8 +99,10 @@ def test_lion_to_cat_on_its_own_base_pair_meets_the_clean_mesh_goal():
     A, B = read_collection(d / "cat-poses"), read_collection(d / "lion-poses")
     settings, cache = MethodSettings(), SpectralCache()
     match = match_with_proxies(A, B, settings, cache=cache)
-    res = correspond(A, B, match, settings, cache=cache, base="auto")
+    seen = []
+    res = correspond(A, B, match, settings, cache=cache, base="auto", on_base_pair=seen.append)
     scores = res.dense_base_scores
+    assert seen == [tuple(res.base_pair)]  # searched: told once, the pair kept
     assert res.dense_base_searched and list(scores)[0] == tuple(match.base_pair)
     assert len(scores) == min(dense_base.MAX_CANDIDATES, len(match.matches))
     assert tuple(res.base_pair) == tuple(res.dense_base_pair) == min(scores, key=scores.get)
