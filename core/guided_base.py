@@ -15,6 +15,7 @@ from .correspondence import sample_rows
 from .pointmap import PointMap, nearest_corner, used_vertices, vertex_mass, vertices_as_points
 from .progress import report
 from .settings import MethodSettings
+from .triangle_naming import canonical_triangles, neighbour_means
 
 
 def guided_base_map(A: Collection, B: Collection, match, settings: MethodSettings, guides, method: str,
@@ -23,7 +24,8 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
     base shapes of `match` with `guides` (core.guides.Guides, weighted), B's poses of the
     matched `pairs` (None: all of match.matches) aligned to A's through ZoomOut's last map
     (core.pose_alignment), the map made smooth inside each bone's region when the rig guides
-    it (core.bone_warp), mirrored pieces re-mapped."""
+    it (core.bone_warp), mirrored pieces re-mapped, points on an edge or vertex of A named
+    canonically (core.triangle_naming)."""
     from . import bone_warp
     from . import guided_map as gm
     from . import pose_alignment as pa
@@ -78,6 +80,10 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
         stack_B = pa.aligned_stack(A, B, use, (ia, ib), np.arange(mB.n_vertices), (tri, bc), massB)
         tri, bc, _ = pa.fix_mirrored_pieces(mA, mB, tri, bc, stack_A, stack_B, welded_A=da.basis.operator.welded,
                                             welded_B=wB)
+        # a point on an edge or vertex of A named by a rule rounding does not move (core.triangle_naming)
+        P = np.einsum("nk,nkd->nd", bc, mA.vertices[mA.faces[tri]])
+        tri, bc = canonical_triangles(mA.vertices, mA.faces, da.basis.operator.welded.weld, tri, bc,
+                                      toward=neighbour_means(P, mB.faces, wB.weld))
     t["pointmap"] = time.perf_counter() - t0
     report(progress, "point-to-point map", 1.0)
     return C, PointMap(tri, bc, nearest_corner(mA, tri, bc), ia, ib), t

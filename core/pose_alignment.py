@@ -29,6 +29,7 @@ from .threads import each
 
 MIN_PIECE = 10  # vertices: smaller pieces are left as they are
 MIN_FLATNESS = 0.15  # smallest / largest spread of a piece for its handedness to be defined
+FLAT_IMAGES = 1e-9  # is_mirrored: a cross-covariance's smallest / largest singular value below this: flat images
 
 
 def stacked_positions(col: Collection, shapes, base: int) -> np.ndarray:
@@ -151,12 +152,19 @@ def piece_labels(mesh: Mesh, welded=None) -> np.ndarray:
 
 def is_mirrored(X: np.ndarray, Y: np.ndarray) -> bool:
     """Whether points X (m, 3) land on Y (m, 3) in mirror image: the best orthogonal map of
-    the centred X onto the centred Y is a reflection (False when X is too flat to tell)."""
+    the centred X onto the centred Y is a reflection (False when X is too flat to tell, and
+    when the Y are: P^T Q's singular values below FLAT_IMAGES of the largest, a piece mapped
+    onto one plane, line or point, where the determinant's sign is rounding's: Y Bot finger
+    pieces of 167 vertices mapped to about one point, a Michelle piece of 257 onto one plane,
+    flipped with 1e-15 changes of the map. Re-mapping them all instead cost X Bot -> Y Bot
+    rig off 0.918 -> 0.912 bone agreement; leaving them all 0.918 -> 0.923)."""
     P, Q = X - X.mean(0), Y - Y.mean(0)
     spread = np.linalg.svd(P, compute_uv=False)
     if spread[0] <= 0 or spread[2] / spread[0] < MIN_FLATNESS:
         return False
-    U, _, Vt = np.linalg.svd(P.T @ Q)
+    U, S, Vt = np.linalg.svd(P.T @ Q)
+    if not S[2] > FLAT_IMAGES * S[0]:
+        return False
     return bool(np.linalg.det(U @ Vt) < 0)
 
 

@@ -26,7 +26,8 @@ What the texture is carried through instead, on the welded target:
    owned: their residual is filled in from their neighbours), t = (SMOOTHING x bounding-box
    diagonal)^2; pieces do not exchange information (L is block-diagonal over the pieces);
 5. the smoothed points projected onto the owned pieces (core.surface_points.project_facing:
-   the nearest triangle facing the same way as the target's normal there).
+   the nearest triangle facing the same way as the target's normal there), a point on an
+   edge or vertex named by core.triangle_naming's rule (not by the search's rounding).
 
 With the source's UVs given, source triangles that carry no texture are left out: a UV island
 whose texel density (UV area / surface area) is below HIDDEN of its source piece's (a cap
@@ -56,6 +57,7 @@ from .content_memo import Memo, digest
 from .errors import MeshError
 from .metrics import COLLAPSE_RATIO
 from .surface_points import project_facing
+from .triangle_naming import canonical_triangles, neighbour_means
 
 SMOOTHING = 0.01  # smoothing length of the residual, times the target's bounding-box diagonal
 OWN_SHARE = 0.02  # a source piece a target piece contributes most to, with this share of its vertices
@@ -389,6 +391,9 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
             folds.append(float(ta[faces_c][col | flp].sum()))
         if folds[1] < folds[0]:
             out_t[fit], out_b[fit] = t1, b1
+    # points on an edge or vertex of the source named by a rule rounding does not move (core.triangle_naming)
+    out_t, out_b = canonical_triangles(sv, sf, _weld(sv), out_t, out_b, allowed=~hidden,
+                                       toward=neighbour_means(np.einsum("nc,ncd->nd", out_b, sv[sf[out_t]]), F))
     ntri, nbary = out_t[lab], out_b[lab]
     Pn = np.einsum("nc,ncd->nd", nbary, sv[sf[ntri]])
     after = float(_folded(Pn, tf, sv, sf, ntri, t_area, s_normals).sum() / max(int((t_area > 0).sum()), 1))

@@ -10,7 +10,9 @@ Seams. A target face whose corners land in different source UV charts would be s
 across the texture atlas (a streak). Resolution, per target face (triangle or polygon):
 
 1. the face's reference triangle is the source triangle nearest (in 3D) to the face's
-   *mapped centroid* (mean of its corners' mapped points on A); its island is the face's;
+   *mapped centroid* (mean of its corners' mapped points on A; a centroid on an edge or
+   vertex: the triangle core.triangle_naming names, towards the corners' triangles); its
+   island is the face's;
 2. the face's local chart patch: the source triangles reachable from the reference
    triangle through UV-continuous edges (shared edge, equal UVs at both ends) within a
    ball around the mapped centroid. A corner whose mapped triangle is outside the patch is
@@ -48,6 +50,7 @@ from .chart_patches import _in_patch, _local_patches
 from .surface_points import (_corners, _planar_barycentric, closest_points_on_triangles,  # noqa: F401 (re-exported)
                              project_to_surface, triangle_index)
 from .texture_quality import stretched_faces, triangle_texel_scales  # noqa: F401 (re-exported)
+from .triangle_naming import TOL as TIE, canonical_triangles, pick_candidates
 from .uv_islands import (UV_TOLERANCE, WELD_TOLERANCE, UVTransferError, _position_labels,  # noqa: F401 (re-exported)
                          chart_adjacency, uv_islands)
 from .uv_obj import read_obj_uv_mesh  # noqa: F401 (re-exported)
@@ -188,12 +191,18 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
     np.add.at(centroid, face_of_loop, loop_p)
     centroid /= counts[:, None]
     shown = None if hidden is None or not np.any(hidden) else np.flatnonzero(~np.asarray(hidden, bool))
-    ref_tri, _, _ = project_to_surface(sv, sf, centroid, face_subset=shown, index=triangle_index(sv, sf, shown))
+    ref_tri, ref_bary, _ = project_to_surface(sv, sf, centroid, face_subset=shown, index=triangle_index(sv, sf, shown))
+    tv = sv[sf]
+    tri_cen = tv.mean(axis=1)
+    # a centroid on an edge or vertex of A (a collapsed face's corners on one point) names the
+    # triangle on the side of its corners' triangles (core.triangle_naming), not rounding's
+    toward = np.zeros((n_faces, 3))
+    np.add.at(toward, face_of_loop, tri_cen[loop_tri])
+    ref_tri, _ = canonical_triangles(sv, sf, _position_labels(sv), ref_tri, ref_bary, toward=toward / counts[:, None],
+                                     allowed=None if shown is None else ~np.asarray(hidden, bool))
     face_isl = islands[ref_tri]
     reach = np.zeros(n_faces)
     np.maximum.at(reach, face_of_loop, np.linalg.norm(loop_p - centroid[face_of_loop], axis=1))
-    tv = sv[sf]
-    tri_cen = tv.mean(axis=1)
     tri_rad = np.linalg.norm(tv - tri_cen[:, None], axis=2).max(axis=1)
     edge = float(np.median(np.linalg.norm(tv[:, 1] - tv[:, 0], axis=1)))
     radius = 1.5 * reach + edge
@@ -217,7 +226,7 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
         patch = patch.tocsr()
         # every corner's answer is its own: one chunk of corners per thread (core.threads)
         parts = threads.each(lambda ab: _unfold(patch, face_of_loop[idx[ab[0]:ab[1]]], loop_p[idx[ab[0]:ab[1]]],
-                                                tri_cen, tri_rad, tv),
+                                                tri_cen, tri_rad, tv, TIE * edge),
                              threads.spans(len(idx), UNFOLD_CHUNK))
         t, ub = (np.concatenate(x) for x in zip(*parts))
         loop_uv[idx] = np.einsum("nc,ncu->nu", ub, suv[t])
@@ -235,12 +244,14 @@ def transfer_corner_uvs(source_faces: np.ndarray, source_corner_uvs: np.ndarray,
                           loop_tri, loop_p, ref_tri, resolved_faces)
 
 
-def _unfold(patch, faces, pts, tri_cen, tri_rad, tv):
+def _unfold(patch, faces, pts, tri_cen, tri_rad, tv, tie):
     """((k,) triangle, (k, 3) coordinates) re-expressing the corners at pts (k, 3) of target
     faces `faces` (k,) in their face's chart: the patch triangle (patch: (n_faces, m_A) CSR)
-    nearest in 3D, then the unclamped planar barycentric coordinates there (the closest
-    point's when farther out than one triangle). tri_cen / tri_rad (m_A, 3) / (m_A,): the
-    source triangles' centroids and radii, tv (m_A, 3, 3) their corners."""
+    nearest in 3D (of those within `tie` of the nearest, the one the point lies most in front
+    of, then the lowest index: core.triangle_naming.pick_candidates, not the rounding of the
+    distances), then the unclamped planar barycentric coordinates there (the closest point's
+    when farther out than one triangle). tri_cen / tri_rad (m_A, 3) / (m_A,): the source
+    triangles' centroids and radii, tv (m_A, 3, 3) their corners."""
     sub = patch[faces].tocoo()  # (k, mA) candidate triangles per corner
     cand_corner, cand_tri = sub.row, sub.col
     p = pts[cand_corner]
@@ -253,8 +264,9 @@ def _unfold(patch, faces, pts, tri_cen, tri_rad, tv):
     cand_corner, cand_tri, p = cand_corner[near], cand_tri[near], p[near]
     q, cb = closest_points_on_triangles(p, *_corners(tv, cand_tri))
     d = np.linalg.norm(q - p, axis=1)
-    order = np.lexsort((d, cand_corner))
-    first = order[np.r_[True, cand_corner[order][1:] != cand_corner[order][:-1]]]
+    front = _planar_barycentric(p, *_corners(tv, cand_tri)).min(axis=1)
+    first = pick_candidates(cand_corner, len(faces), cand_tri, np.where(np.isfinite(front), front, -np.inf), d,
+                            dist_tol=tie)
     t = cand_tri[first]
     ub = _planar_barycentric(pts, *_corners(tv, t))
     far = ~np.isfinite(ub).all(axis=1) | (ub.min(axis=1) < -1.0)
