@@ -25,6 +25,7 @@ import scipy.sparse as sp
 
 from .collection import Collection
 from .errors import ShapeCollError
+from .kabsch import best_quaternions
 from .laplacian import weld_mesh
 
 RINGS = 2  # ring neighbourhood of the Kabsch fit
@@ -43,24 +44,22 @@ def ring_matrix(faces: np.ndarray, n: int, rings: int = RINGS) -> sp.csr_matrix:
     return N
 
 
-def local_rotations(X0: np.ndarray, frames: np.ndarray, N: sp.csr_matrix) -> np.ndarray:
-    """(s, n, 3, 3): per frame and vertex, the rotation R best carrying the neighbourhood
-    (rows of N) of the vertex in X0 (n, 3) onto the same vertices in frames[f] (s, n, 3),
-    in the least-squares sense after removing both centroids (Kabsch, det R = +1)."""
+def local_quaternions(X0: np.ndarray, frames: np.ndarray, N: sp.csr_matrix) -> np.ndarray:
+    """(s, n, 4): per frame and vertex, the unit quaternion (core.kabsch) of the rotation R
+    best carrying the neighbourhood (rows of N) of the vertex in X0 (n, 3) onto the same
+    vertices in frames[f] (s, n, 3), in the least-squares sense after removing both
+    centroids (Kabsch, det R = +1; core.kabsch.best_quaternions by Horn's quaternion, not
+    numpy's batched SVD: X Bot's 12 frames 2.1 -> 0.3 s of CPU). The correlation matrices
+    of all frames come from one sparse product."""
+    n, s = len(X0), len(frames)
     deg = np.asarray(N.sum(axis=1)).ravel()
     c0 = (N @ X0) / deg[:, None]
-    out = np.empty((len(frames), len(X0), 3, 3))
-    for f, X in enumerate(frames):
-        c1 = (N @ X) / deg[:, None]
-        H = np.empty((len(X0), 3, 3))
-        for a in range(3):
-            for b in range(3):
-                H[:, a, b] = N @ (X0[:, a] * X[:, b]) - deg * c0[:, a] * c1[:, b]
-        U, _, Vt = np.linalg.svd(H)
-        flip = np.sign(np.linalg.det(U @ Vt))
-        U[:, :, 2] *= np.where(flip == 0, 1.0, flip)[:, None]
-        out[f] = np.einsum("nij,njk->nki", U, Vt)  # R = V U^T
-    return out
+    F = np.ascontiguousarray(np.asarray(frames, float).transpose(1, 0, 2))  # (n, s, 3)
+    c1 = (N @ F.reshape(n, 3 * s)).reshape(n, s, 3) / deg[:, None, None]
+    S = (N @ (X0[:, None, :, None] * F[:, :, None, :]).reshape(n, 9 * s)).reshape(n, s, 3, 3)
+    S -= np.einsum("na,nsb->nsab", deg[:, None] * c0, c1)
+    H = np.ascontiguousarray(S.reshape(n, s, 9).transpose(1, 2, 0))  # (s, 9, n): each frame's fits entrywise
+    return np.stack([best_quaternions(h) for h in H])
 
 
 def rotation_angles(R: np.ndarray) -> np.ndarray:
@@ -92,8 +91,9 @@ def motion_descriptor(col: Collection, shapes, base: int, rings: int = RINGS) ->
     rep[w.weld[::-1]] = np.arange(len(w.weld))[::-1]  # one original vertex per welded vertex
     pos = np.stack([col.shapes[s].vertices[col.map_between(base, s)][rep] for s in shapes])
     N = ring_matrix(w.faces, n, rings)
-    R = local_rotations(pos[0], pos, N).reshape(len(shapes), n, 9)  # from the first listed shape to each
-    # trace(R_j R_i^T) = <R_j, R_i> entrywise, for every pair at once
-    tr = np.einsum("inx,jnx->nij", R, R)
+    # from the first listed shape to each (to itself: the identity)
+    Q = np.concatenate([np.broadcast_to([1.0, 0.0, 0.0, 0.0], (1, n, 4)), local_quaternions(pos[0], pos[1:], N)])
+    # the angle of R_j R_i^T: 2 arccos |q_i . q_j|, for every pair at once
     i, j = np.triu_indices(len(shapes), 1)
-    return np.arccos(np.clip((tr[:, i, j] - 1.0) / 2.0, -1.0, 1.0))[w.weld]
+    c = np.abs(np.einsum("inx,jnx->nij", Q, Q)[:, i, j])
+    return 2.0 * np.arccos(np.minimum(c, 1.0))[w.weld]

@@ -217,3 +217,39 @@ def test_per_welded_searches_each_seam_vertex_once():
     X[5] = 7.0  # a copy that differs: every row is searched
     assert np.array_equal(gm.per_welded(weld, fn, X), X[:, 0] * 10)
     assert seen == [4, 6]
+
+
+def test_batched_kabsch_is_the_svd_fit_and_never_reflects():
+    """core.kabsch.best_rotations against the SVD fit on patches that are turned, reflected,
+    flat (rank 2), noisy and degenerate (collinear, empty)."""
+    from core.kabsch import best_quaternions, best_rotations, quaternion_rotations, svd_rotations
+
+    rng = np.random.default_rng(5)
+    P = rng.normal(size=(400, 8, 3))
+    P[:100, :, 2] = 0.0  # flat patches
+    q, _ = np.linalg.qr(rng.normal(size=(400, 3, 3)))
+    q[200:260, :, 0] *= -1  # reflections: the best rotation is not q
+    Q = np.einsum("nij,nkj->nki", q, P) + 0.05 * rng.normal(size=P.shape)
+    H = np.einsum("nka,nkb->nab", P, Q)
+    H[-3] = 0.0  # an empty patch
+    H[-2] = np.outer([1.0, 2.0, 3.0], [0.5, -1.0, 2.0])  # rank 1: a collinear patch
+    R, R0 = best_rotations(H), svd_rotations(H)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.einsum("nij,nkj->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    fit = np.ones(len(H), bool)
+    fit[[-3, -2]] = False
+    np.testing.assert_allclose(R[fit], R0[fit], atol=1e-9)
+    assert np.array_equal(R[~fit], R0[~fit])  # the undetermined fits take the SVD path
+    # the fit is the best: tr(R H) is the sum of singular values (the last one negated for a reflection)
+    S = np.linalg.svd(H[fit], compute_uv=False)
+    sign = np.sign(np.linalg.det(H[fit]))
+    np.testing.assert_allclose(np.einsum("nij,nji->n", R[fit], H[fit]), S[:, 0] + S[:, 1] + sign * S[:, 2],
+                               rtol=1e-10, atol=1e-12)
+    # the quaternions are the same fits (the undetermined ones: the SVD's rotation's quaternion), also given entrywise
+    q = best_quaternions(H)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(quaternion_rotations(q), R, atol=1e-12)
+    assert np.array_equal(best_quaternions(np.ascontiguousarray(H.reshape(-1, 9).T)), q)
+    # the angle between two fits from their quaternions
+    ang = np.arccos(np.clip((np.einsum("nij,nij->n", R[1:], R[:-1]) - 1) / 2, -1, 1))
+    np.testing.assert_allclose(2 * np.arccos(np.minimum(np.abs(np.einsum("ni,ni->n", q[1:], q[:-1])), 1)), ang, atol=1e-7)
