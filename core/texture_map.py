@@ -52,7 +52,6 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 from scipy.sparse.linalg import splu
 
-from . import threads
 from .content_memo import Memo, digest
 from .errors import MeshError
 from .metrics import COLLAPSE_RATIO
@@ -363,14 +362,10 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     def project(points, which):
         out_t = np.zeros(len(which), np.int64)
         out_b = np.zeros((len(which), 3))
-        g = vg[which]
-
-        def one(gi):  # the points of one group of pieces on the source pieces they own (disjoint rows)
-            sel = np.flatnonzero(g == gi)
+        for gi in np.unique(vg[which]):
+            sel = np.flatnonzero(vg[which] == gi)
             out_t[sel], out_b[sel] = project_facing(sv, sf, points[which[sel]], normal[which[sel]],
                                                     face_subset=np.flatnonzero(keys[gi][tri_piece] & ~hidden))
-
-        threads.each(one, np.unique(g))
         return out_t, out_b
 
     out_t, out_b = project(Q, np.arange(n_w))
