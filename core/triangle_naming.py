@@ -144,10 +144,12 @@ def neighbour_means(points: np.ndarray, faces: np.ndarray, weld: np.ndarray | No
     lab = np.arange(len(P)) if weld is None else np.asarray(weld, np.int64)
     n_w = int(lab.max()) + 1 if len(lab) else 0
     F = lab[np.asarray(faces, np.int64)]
-    e = np.vstack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    e = e[e[:, 0] != e[:, 1]]
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    A = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n_w, n_w))
+    i, j = F.ravel(), F[:, [1, 2, 0]].ravel()
+    keep = i != j
+    i, j = i[keep], j[keep]
+    A = sp.csr_matrix((np.ones(2 * len(i)), (np.r_[i, j], np.r_[j, i])), shape=(n_w, n_w))
+    A.sum_duplicates()
+    A.data[:] = 1.0  # each neighbour once (an edge of two faces is listed twice)
     first = np.full(n_w, -1, np.int64)
     first[lab[::-1]] = np.arange(len(lab))[::-1]
     Pw = P[np.maximum(first, 0)]
