@@ -123,14 +123,19 @@ def cached_motion(col: Collection, shapes, base: int, cache: dict | None) -> np.
 
 
 def _both_motions(A: Collection, B: Collection, use, base_pair, cache: dict | None) -> tuple:
-    """(cached_motion of A, of B) for the pairs `use`: B's in a second thread while this one
-    does A's (numpy's batched SVD and scipy's sparse products release the GIL, so on two
-    free cores the two take about the time of one; the same numbers either way)."""
+    """((cached_motion, its median) of A, of B) for the pairs `use`: B's in a second thread
+    while this one does A's (the quaternion fits' array operations and scipy's sparse products
+    release the GIL, so on two free cores the two take about the time of one; the same
+    numbers either way). The medians (a partition of 2M angles each) go with them."""
     from .threads import side_by_side
 
     ia, ib = base_pair
-    return side_by_side(lambda: cached_motion(A, [a for a, _ in use], ia, cache),
-                        lambda: cached_motion(B, [b for _, b in use], ib, cache))
+
+    def one(col, shapes, base):
+        d = cached_motion(col, shapes, base, cache)
+        return d, float(np.median(d))
+
+    return side_by_side(lambda: one(A, [a for a, _ in use], ia), lambda: one(B, [b for _, b in use], ib))
 
 
 def correspondence_guides(A: Collection, B: Collection, pairs, base_pair, mass_A: np.ndarray,
@@ -147,8 +152,8 @@ def correspondence_guides(A: Collection, B: Collection, pairs, base_pair, mass_A
     blocks_a, blocks_b, names = [], [], []
     if motion and len(pairs) >= MIN_MOTION_PAIRS:
         use = [pairs[i] for i in frames_used(len(pairs))]
-        ma, mb = _both_motions(A, B, use, (ia, ib), motion_cache)
-        if min(float(np.median(ma)), float(np.median(mb))) >= MIN_MOTION_ANGLE:
+        (ma, med_a), (mb, med_b) = _both_motions(A, B, use, (ia, ib), motion_cache)
+        if min(med_a, med_b) >= MIN_MOTION_ANGLE:
             blocks_a.append(ma)
             blocks_b.append(mb)
             names.append("motion")
