@@ -157,7 +157,10 @@ def is_mirrored(X: np.ndarray, Y: np.ndarray) -> bool:
     onto one plane, line or point, where the determinant's sign is rounding's: Y Bot finger
     pieces of 167 vertices mapped to about one point, a Michelle piece of 257 onto one plane,
     flipped with 1e-15 changes of the map. Re-mapping them all instead cost X Bot -> Y Bot
-    rig off 0.918 -> 0.912 bone agreement; leaving them all 0.918 -> 0.923)."""
+    rig off 0.918 -> 0.912 bone agreement (dense session). Leaving them all, with
+    core.triangle_naming, measured on the batch (bench_characters --no-render): X Bot -> Y Bot
+    rig off 0.918, collapsed 2.62 -> 2.68 %, stretch L2 3.17 -> 3.13; 0.923 with core.kabsch's
+    fits; the 1e-14 control then moves none of the texture numbers)."""
     P, Q = X - X.mean(0), Y - Y.mean(0)
     spread = np.linalg.svd(P, compute_uv=False)
     if spread[0] <= 0 or spread[2] / spread[0] < MIN_FLATNESS:
