@@ -198,12 +198,15 @@ def start(n: int | None = None, solver: bool = True) -> int:
     more that imports cvxpy for the certificate; how many started. None where workers do not
     run (one CPU, SHAPECOLL_WORKERS=1, no usable Python) and, unless SHAPECOLL_WORKERS asks
     for workers, while no CPU is free (core.operator_pool.core_free: on a loaded machine the
-    extra processes only share the same cores; the run is then the one without them)."""
+    extra processes only share the same cores; the run is then the one without them), and with
+    SHAPECOLL_WARM_WORKERS=0 (the run without them, workers started as they are needed)."""
     from .operator_pool import _usable_python, core_free, worker_count
 
     if worker_count() < 2 or not _usable_python():
         return 0
     if not os.environ.get("SHAPECOLL_WORKERS", "").strip() and not core_free():
+        return 0
+    if os.environ.get("SHAPECOLL_WARM_WORKERS", "").strip() == "0":  # the run without them (A/B timing)
         return 0
     n = worker_count() - 1 if n is None else int(n)
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",

@@ -99,6 +99,10 @@ def test_what_no_worker_can_do_is_done_here(warm, monkeypatch):
     assert np.array_equal(cache.basis(m, 6).eigenvectors, here.eigenvectors)
     monkeypatch.setenv("SHAPECOLL_WORKERS", "1")
     assert warm.start() == 0
+    monkeypatch.setenv("SHAPECOLL_WORKERS", "2")
+    monkeypatch.setenv("SHAPECOLL_WARM_WORKERS", "0")
+    assert warm.start() == 0 and warm.take() is None
+    monkeypatch.delenv("SHAPECOLL_WARM_WORKERS")
     monkeypatch.delenv("SHAPECOLL_WORKERS")
     monkeypatch.setattr(operator_pool, "core_free", lambda: False)
     assert warm.start() == 0 and warm.take() is None
