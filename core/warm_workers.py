@@ -138,11 +138,22 @@ class WarmWorker:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
+        """Close the worker's stdin (it then exits) and reap it: here, or with wait=False on a
+        daemon thread (an exiting interpreter that loaded scipy and cvxpy takes ~0.2-0.5 s,
+        which the batch need not wait for)."""
         try:
             self.proc.stdin.close()
         except OSError:
             pass
+        if wait:
+            self._reap()
+        else:
+            import threading
+
+            threading.Thread(target=self._reap, name="shapecoll-reap-worker", daemon=True).start()
+
+    def _reap(self) -> None:
         try:
             self.proc.wait(timeout=2.0)
         except subprocess.TimeoutExpired:
@@ -248,14 +259,14 @@ def idle_count(solver: bool = False) -> int:
         return sum(1 for w in _idle if w.alive() and w.solver == solver)
 
 
-def stop() -> None:
+def stop(wait: bool = True) -> None:
     """Close every idle worker (a worker running a job is closed when its job ends... or with
-    this process)."""
+    this process); wait=False does not wait for them to exit (WarmWorker.close)."""
     with _lock:
         workers = list(_idle)
         _idle.clear()
     for w in workers:
-        w.close()
+        w.close(wait)
 
 
 def certificate(P: np.ndarray, Q: np.ndarray):

@@ -143,7 +143,7 @@ def compute(plan: Plan, mods, context) -> Computed:
     try:
         return _compute(plan, mods, context)
     finally:
-        mods.warm_workers.stop()
+        mods.warm_workers.stop(wait=False)  # their exit (~0.5 s on the lead's idle timeline) beside the write-back
 
 
 def _compute(plan: Plan, mods, context) -> Computed:
