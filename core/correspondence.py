@@ -44,7 +44,7 @@ from .laplacian import SpectralCache
 from .mesh import Mesh
 from .pointmap import (PointMap, denoised_map, nearest_corner, nearest_pointmap,
                        precise_map, used_vertices, vertex_mass)
-from .progress import report
+from .progress import INTERMAP, POINTMAP, report
 from .settings import MethodSettings
 
 ICP_TOL = 1e-10
@@ -133,13 +133,13 @@ def base_intermap(match, settings: MethodSettings, mesh_A: Mesh, regularizer: bo
     cB = intermap.constant_coefficients(db.basis.eigenvectors[:, :k1], db.basis.operator.mass)
     t = {}
     t0 = time.perf_counter()
-    report(progress, "inter-map", 0.0)
+    report(progress, INTERMAP, 0.0)
     C, ks, e, fid = intermap.multisize_functional_map(
         [x[:k1, :k1] for x in area_A], [x[:k1, :k1] for x in area_B],
         [x[:k1, :k1] for x in conf_A], [x[:k1, :k1] for x in conf_B], lamA, lamB, cA, cB,
         alpha=settings.alpha, regularizer=regularizer, k_max=k1, seed=settings.seed)
     t["intermap_solve"] = time.perf_counter() - t0
-    report(progress, "inter-map", 0.3)
+    report(progress, INTERMAP, 0.3)
     phiA = da.basis.on_vertices()[:, :k1]
     phiB = db.basis.on_vertices()[:, :k1]
     massB = vertex_mass(db.basis)
@@ -149,12 +149,12 @@ def base_intermap(match, settings: MethodSettings, mesh_A: Mesh, regularizer: bo
     C, _, it, change = intermap.spectral_icp(C, phiA[:, :ks], phiB[sub, :ks], massB[sub] / massB[sub].sum(),
                                              tol=ICP_TOL, max_iter=ICP_MAX_ITER, candidates_A=cand)
     t["icp"] = time.perf_counter() - t0
-    report(progress, "inter-map", 0.6)
+    report(progress, INTERMAP, 0.6)
     t0 = time.perf_counter()
     sub = sample_rows(len(phiB), settings.seed, ZOOMOUT_SAMPLES)
     C, _ = intermap.zoomout(C, phiA, phiB[sub], massB[sub] / massB[sub].sum(), k1, ZOOMOUT_STEP, candidates_A=cand)
     t["zoomout"] = time.perf_counter() - t0
-    report(progress, "inter-map", 1.0)
+    report(progress, INTERMAP, 1.0)
     return C, {"solve_size": ks, "constant_fidelity": fid, "icp_iterations": it, "icp_change": change,
                "energy": e, "timings_s": t, "phiA": phiA, "phiB": phiB, "massB": massB}
 
@@ -270,7 +270,7 @@ def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | 
         timings = dict(info["timings_s"])
         phiA, phiB, massB = info["phiA"], info["phiB"], info["massB"]
         t0 = time.perf_counter()
-        report(progress, "point-to-point map", 0.0)
+        report(progress, POINTMAP, 0.0)
         pm = None
         if method == "nearest":
             pm = nearest_pointmap(mA, phiA, phiB, C, ia, ib)
@@ -286,7 +286,7 @@ def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | 
                                  rounds=denoise_rounds, source_index=ia, target_index=ib,
                                  samples=sample_rows(len(phiB), settings.seed))
         timings["pointmap"] = time.perf_counter() - t0
-        report(progress, "point-to-point map", 1.0)
+        report(progress, POINTMAP, 1.0)
     timings["guides"] = t_guides
     timings["intermap"] = t_guides + timings["intermap_solve"] + timings["icp"] + timings["zoomout"]
     if match is not match0:  # re-based on a matched pair: its shape differences were computed here

@@ -13,7 +13,7 @@ import numpy as np
 from .collection import Collection
 from .correspondence import sample_rows
 from .pointmap import PointMap, nearest_corner, used_vertices, vertex_mass, vertices_as_points
-from .progress import report
+from .progress import INTERMAP, POINTMAP, report
 from .settings import MethodSettings
 from .triangle_naming import canonical_triangles, neighbour_means
 
@@ -40,7 +40,7 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
     massA, massB = vertex_mass(da.basis), vertex_mass(db.basis)
     t = {"icp": 0.0}
     t0 = time.perf_counter()
-    report(progress, "inter-map", 0.0)
+    report(progress, INTERMAP, 0.0)
     C = gm.guided_functional_map(phiA, phiB, massA, massB, da.basis.eigenvalues, db.basis.eigenvalues,
                                  guides.a, guides.b, k0)
     t["intermap_solve"] = time.perf_counter() - t0
@@ -51,9 +51,9 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
     sub = sample_rows(len(phiB), settings.seed)
     C, T = gm.guided_zoomout(C, phiA, phiB, massB, guides.a, guides.b, 1.0, k1, cand, sub)
     t["zoomout"] = time.perf_counter() - t0
-    report(progress, "inter-map", 1.0)
+    report(progress, INTERMAP, 1.0)
     t0 = time.perf_counter()
-    report(progress, "point-to-point map", 0.0)
+    report(progress, POINTMAP, 0.0)
     pairs = list(match.matches) if pairs is None else list(pairs)
     use = [pairs[i] for i in frames_used(len(pairs))]
     stack_A = pa.stacked_positions(A, [a for a, _ in use], ia)
@@ -85,5 +85,5 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
         tri, bc = canonical_triangles(mA.vertices, mA.faces, da.basis.operator.welded.weld, tri, bc,
                                       toward=neighbour_means(P, mB.faces, wB.weld))
     t["pointmap"] = time.perf_counter() - t0
-    report(progress, "point-to-point map", 1.0)
+    report(progress, POINTMAP, 1.0)
     return C, PointMap(tri, bc, nearest_corner(mA, tri, bc), ia, ib), t

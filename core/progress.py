@@ -8,6 +8,12 @@ from typing import Callable, Optional
 
 ProgressFn = Optional[Callable[[str, float], None]]
 
+# the dense map's own stages, as the core reports them (core.correspondence, core.guided_base,
+# core.two_shape); the batch starts its map-free work beside them (shapecoll_addon/batch.py)
+INTERMAP = "inter-map"
+POINTMAP = "point-to-point map"
+MAP_STAGES = (INTERMAP, POINTMAP)
+
 
 def report(progress: ProgressFn, stage: str, fraction: float) -> None:
     """Call the callback if there is one (the core calls this at every step)."""

@@ -48,7 +48,7 @@ from .errors import ShapeCollError
 from .laplacian import SpectralCache
 from .mesh import Mesh
 from .modal import DEFAULT_AMPLITUDE, modal_collection, mode_magnitudes, vibration_modes
-from .progress import report
+from .progress import POINTMAP, report
 from .settings import MethodSettings
 
 DEFAULT_MODES = 6
@@ -186,7 +186,7 @@ def run_search(mesh_A: Mesh, mesh_B: Mesh, settings: MethodSettings, *, cache: S
                        progress=progress)
     t["search"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    report(progress, "point-to-point map", 0.0)
+    report(progress, POINTMAP, 0.0)
     k = int(min(k1, found.C_full.shape[0]))
     phi_A, phi_B = basis_A.on_vertices()[:, :k], basis_B.on_vertices()[:, :k]
     C = found.C_full[:k, :k]  # re-read on every vertex of B by the search (two ZoomOut iterations)
@@ -200,7 +200,7 @@ def run_search(mesh_A: Mesh, mesh_B: Mesh, settings: MethodSettings, *, cache: S
     else:
         pm = deblurred_pointmap(mesh_A, phi_A, phi_B, C)
     t_deblur = time.perf_counter() - t1
-    report(progress, "point-to-point map", 1.0)
+    report(progress, POINTMAP, 1.0)
     t["pointmap"] = time.perf_counter() - t0
     if settings.refine == "rhm":
         t0 = time.perf_counter()

@@ -115,10 +115,8 @@ def _modules(pkg) -> SimpleNamespace:
                            run_report=mod("run_report"), store=mod("store"),
                            transaction=mod("transaction"), errors=mod("core.errors"),
                            outputs=mod("core.outputs"), settings=mod("core.settings"),
-                           rig_pose_generator=mod("core.rig_pose_generator"), warm_workers=mod("core.warm_workers"))
-
-
-MAP_STAGES = ("inter-map", "point-to-point map")  # core progress stages of the dense map itself
+                           rig_pose_generator=mod("core.rig_pose_generator"), warm_workers=mod("core.warm_workers"),
+                           progress=mod("core.progress"))
 
 
 @dataclass
@@ -169,13 +167,13 @@ def _compute(plan: Plan, mods, context) -> Computed:
         # the samples' records (stored by write_into_scene) packed beside the dense map's own search
         # too, not right after sampling, where the proxies keep both cores busy (store.save_sample
         # packs what was not packed by then)
-        if not packed and stage in MAP_STAGES:
+        if not packed and stage in mods.progress.MAP_STAGES:
             packed.append(True)
             for sample in (sa, sb):
                 mods.store.pack_in_background(sample)
         # the UV write-back's map-free work (core.uv_prepare) beside the dense map's own search,
         # which leaves a core free (the guides before it keep both busy)
-        if plan.uv and base and not prepared and stage in MAP_STAGES:
+        if plan.uv and base and not prepared and stage in mods.progress.MAP_STAGES:
             prepared.append(mods.uv.prepare_in_background(sa, sb, plan.uv, base[0]))
 
     report, pointmap = ops_run.compute(sa, sb, plan.settings, static=plan.static, cache=cache, use_rig=plan.use_rig,

@@ -20,7 +20,10 @@ from test_correspondence import isometric_pair  # noqa: E402
 @pytest.fixture(scope="module")
 def collection_run():
     A, B, perm = isometric_pair(n_shapes=5, level=3)
-    return A, B, perm, pipeline.run_pipeline(A, B, MethodSettings(k1=30))
+    stages = []
+    res = pipeline.run_pipeline(A, B, MethodSettings(k1=30), progress=lambda stage, f: stages.append((stage, f)))
+    res.reported_stages = stages  # (stage, fraction) as the core reported them
+    return A, B, perm, res
 
 
 def test_collection_mode_returns_the_core_dataclasses(collection_run):
@@ -49,6 +52,19 @@ def test_stages_do_not_overlap(collection_run):
     t = res.timings_s
     parts = sum(t[k] for k in pipeline.STAGES)
     assert parts <= t["total"] * 1.05 + 0.05  # the stages are parts of the run, not more than it
+
+
+def test_the_dense_map_reports_the_stages_the_batch_waits_for(collection_run):
+    """The batch starts the UV write-back's map-free work and the samples' packing at the first
+    progress report of a core.progress.MAP_STAGES stage: a renamed stage would silently turn
+    both off (only slower), so the names are read from core.progress and checked here."""
+    from core import progress
+
+    *_, res = collection_run
+    seen = [s for s, _ in res.reported_stages]
+    assert progress.INTERMAP in seen and progress.POINTMAP in seen, sorted(set(seen))
+    first_map = min(seen.index(s) for s in progress.MAP_STAGES)
+    assert first_map > 0 and seen[first_map - 1] not in progress.MAP_STAGES  # after the matching's stages
 
 
 def test_a_missing_timer_fails_loudly(collection_run):
