@@ -260,8 +260,8 @@ class DirectoryPrefetch:
             return stored
         finally:
             self.cancel()
-            cache.stats["laplacian_s"] += time.perf_counter() - t0
-            cache.stats["laplacian_n"] += stored
+            cache.count("laplacian_s", time.perf_counter() - t0)
+            cache.count("laplacian_n", stored)
 
 
 class BasisPrefetch:
@@ -320,7 +320,7 @@ class BasisPrefetch:
                 self.proc.kill()
                 self.proc.wait()
             self._tmp.cleanup()
-            cache.stats["eigenbasis_s"] += time.perf_counter() - t0
+            cache.count("eigenbasis_s", time.perf_counter() - t0)
 
 
 class BasisThread:
@@ -351,7 +351,7 @@ class BasisThread:
         and store its operator and basis in `cache`; True when they were stored."""
         t0 = time.perf_counter()
         self._thread.join()
-        cache.stats["eigenbasis_s"] += time.perf_counter() - t0
+        cache.count("eigenbasis_s", time.perf_counter() - t0)
         if self.result is None:
             return False
         cache.store(self.mesh, *self.result)

@@ -7,6 +7,7 @@ Moved here from core.laplacian, which still re-exports these names.
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,7 +103,8 @@ def mesh_key(mesh: Mesh) -> str:
 class SpectralCache:
     """Caches Laplace operators and eigenbases by mesh content, so re-running the
     pipeline with another base shape (or re-sampling one Blender frame) recomputes
-    only what changed. Not thread-safe; one cache per pipeline run or per add-on scene."""
+    only what changed. One cache per pipeline run or per add-on scene; two threads may ask
+    at once (the matching's side_by_side: a shape built twice is the same; stats go through count)."""
 
     def __init__(self, laplacian_kind: str = "auto", directory: str | None = None):
         """directory: optional folder where eigenbases are also stored (`<key>_<kind>.npz`),
@@ -115,8 +117,15 @@ class SpectralCache:
         # results' timings_s read these; an eigenbasis's seconds exclude its operator's)
         self.stats = {"laplacian_s": 0.0, "laplacian_n": 0, "eigenbasis_s": 0.0, "eigenbasis_n": 0,
                       "eigenbasis_disk_hits": 0}
+        self._stats_lock = threading.Lock()  # the matching builds A's and B's side by side (count)
         # shape differences by (collection key, base, k1, k2), filled by core.matching
         self.differences: dict = {}
+
+    def count(self, name: str, value) -> None:
+        """stats[name] += value, safe from several threads (core.threads.side_by_side builds A's
+        and B's operators and bases at once; a bare += could lose one of two updates)."""
+        with self._stats_lock:
+            self.stats[name] += value
 
     def operator(self, mesh: Mesh) -> LaplaceOperator:
         import time
@@ -125,8 +134,8 @@ class SpectralCache:
         if key not in self._ops:
             t0 = time.perf_counter()
             self._ops[key] = laplace_operator(mesh, kind=self.kind)
-            self.stats["laplacian_s"] += time.perf_counter() - t0
-            self.stats["laplacian_n"] += 1
+            self.count("laplacian_s", time.perf_counter() - t0)
+            self.count("laplacian_n", 1)
         return self._ops[key]
 
     def cached_operator(self, mesh: Mesh) -> LaplaceOperator | None:
@@ -149,8 +158,8 @@ class SpectralCache:
             t0 = time.perf_counter()
             for key, op in zip(missing, build_operators(list(missing.values()), self.kind, progress=progress)):
                 self._ops[key] = op
-            self.stats["laplacian_s"] += time.perf_counter() - t0
-            self.stats["laplacian_n"] += len(missing)
+            self.count("laplacian_s", time.perf_counter() - t0)
+            self.count("laplacian_n", len(missing))
         return [self._ops[key] for key in keys]
 
     def has_basis(self, mesh: Mesh, k: int) -> bool:
@@ -210,8 +219,8 @@ class SpectralCache:
         t0 = time.perf_counter()
         with ThreadPoolExecutor(max_workers=len(ops)) as pool:
             built = list(pool.map(lambda op: spectral_basis(op, k), ops))
-        self.stats["eigenbasis_s"] += time.perf_counter() - t0
-        self.stats["eigenbasis_n"] += len(built)
+        self.count("eigenbasis_s", time.perf_counter() - t0)
+        self.count("eigenbasis_n", len(built))
         for key, b in zip(todo, built):
             self._keep(key, b)
 
@@ -229,13 +238,13 @@ class SpectralCache:
                     if z["eigenvalues"].shape[0] >= k:
                         b = SpectralBasis(z["eigenvalues"], z["eigenvectors"], self.operator(mesh))
                         self._bases[key] = b
-                        self.stats["eigenbasis_disk_hits"] += 1
+                        self.count("eigenbasis_disk_hits", 1)
         if b is None or b.k < k:
             op = self.operator(mesh)  # timed as a Laplacian, not inside the eigenbasis
             t0 = time.perf_counter()
             b = spectral_basis(op, k)
-            self.stats["eigenbasis_s"] += time.perf_counter() - t0
-            self.stats["eigenbasis_n"] += 1
+            self.count("eigenbasis_s", time.perf_counter() - t0)
+            self.count("eigenbasis_n", 1)
             self._keep(key, b)
         if b.k == k:
             return b
