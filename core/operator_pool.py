@@ -28,6 +28,7 @@ import scipy.sparse as sp
 from .laplacian import LaplaceOperator, WeldedMesh, laplace_operator, spectral_basis
 from .mesh import Mesh
 from .progress import report
+from .worker_process import worker_bootstrap, worker_popen_kwargs
 
 PARALLEL_MIN_SECONDS = 2.0  # estimated seconds of the remaining operators below which all are built here
 # (3.0 before: X Bot / Y Bot's 23 remaining 4000-vertex proxy operators, 0.15-0.16 s of CPU each at load ~15,
@@ -36,31 +37,17 @@ PARALLEL_MIN_SECONDS = 2.0  # estimated seconds of the remaining operators below
 MAX_WORKERS = 4
 WORKER_STARTUP_S = 1.0  # about what a worker needs before its first operator (imports)
 
-_BOOTSTRAP = (
-    "import importlib.util, sys\n"
+_BOOTSTRAP = worker_bootstrap(
     "core_dir, inputs, outputs, kind = sys.argv[1:5]\n"
-    "k = int(sys.argv[5]) if len(sys.argv) > 5 else None\n"
-    "spec = importlib.util.spec_from_file_location('_shapecoll_core_worker', core_dir + '/__init__.py',\n"
-    "                                              submodule_search_locations=[core_dir])\n"
-    "pkg = importlib.util.module_from_spec(spec)\n"
-    "sys.modules[spec.name] = pkg\n"
-    "spec.loader.exec_module(pkg)\n"
+    "k = int(sys.argv[5]) if len(sys.argv) > 5 else None\n",
     "from _shapecoll_core_worker.operator_pool import worker_main\n"
-    "sys.exit(worker_main(inputs, outputs, kind, k))\n"
-)
+    "sys.exit(worker_main(inputs, outputs, kind, k))\n")
 
 
-_DIRECTORY_BOOTSTRAP = (
-    "import importlib.util, sys\n"
-    "core_dir, directory, outputs, kind, limit, base, k = sys.argv[1:8]\n"
-    "spec = importlib.util.spec_from_file_location('_shapecoll_core_worker', core_dir + '/__init__.py',\n"
-    "                                              submodule_search_locations=[core_dir])\n"
-    "pkg = importlib.util.module_from_spec(spec)\n"
-    "sys.modules[spec.name] = pkg\n"
-    "spec.loader.exec_module(pkg)\n"
+_DIRECTORY_BOOTSTRAP = worker_bootstrap(
+    "core_dir, directory, outputs, kind, limit, base, k = sys.argv[1:8]\n",
     "from _shapecoll_core_worker.operator_pool import directory_worker_main\n"
-    "sys.exit(directory_worker_main(directory, outputs, kind, int(limit), int(base), int(k)))\n"
-)
+    "sys.exit(directory_worker_main(directory, outputs, kind, int(limit), int(base), int(k)))\n")
 
 
 def worker_count() -> int:
@@ -187,15 +174,13 @@ class DirectoryPrefetch:
         if not os.environ.get("SHAPECOLL_WORKERS", "").strip() and not core_free():
             return None
         tmp = tempfile.TemporaryDirectory(prefix="shapecoll_dir_ops_")
-        env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
-                   PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
-        kw = {"creationflags": getattr(subprocess, "CREATE_NO_WINDOW", 0)} if sys.platform == "win32" else {}
         try:
             with open(Path(tmp.name) / "stderr.txt", "wb") as err:
                 proc = subprocess.Popen([sys.executable, "-c", _DIRECTORY_BOOTSTRAP, str(Path(__file__).resolve().parent),
                                          os.path.abspath(directory), str(Path(tmp.name) / "op"), kind,
                                          str(int(max_vertices))] + [str(int(x)) for x in (basis or (-1, 0))],
-                                        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, **kw)
+                                        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                        **worker_popen_kwargs())
         except OSError:
             tmp.cleanup()
             return None
@@ -372,15 +357,13 @@ def _start_worker(meshes: list[Mesh], kind: str, folder: Path, tag: str, k: int 
     if warm is not None:
         return warm.submit({"do": "operators", "inputs": str(inputs), "outputs": str(folder / tag), "kind": kind,
                             "k": None if k is None else int(k)})
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
-               PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
     core_dir = str(Path(__file__).resolve().parent)
-    kw = {"creationflags": getattr(subprocess, "CREATE_NO_WINDOW", 0)} if sys.platform == "win32" else {}
     try:
         with open(folder / f"{tag}_stderr.txt", "wb") as err:
             return subprocess.Popen([sys.executable, "-c", _BOOTSTRAP, core_dir, str(inputs), str(folder / tag), kind]
                                     + ([] if k is None else [str(int(k))]),
-                                    env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, **kw)
+                                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                    **worker_popen_kwargs())
     except OSError:
         return None
 

@@ -32,17 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
-_BOOTSTRAP = (
-    "import importlib.util, sys\n"
-    "core_dir = sys.argv[1]\n"
-    "spec = importlib.util.spec_from_file_location('_shapecoll_core_worker', core_dir + '/__init__.py',\n"
-    "                                              submodule_search_locations=[core_dir])\n"
-    "pkg = importlib.util.module_from_spec(spec)\n"
-    "sys.modules[spec.name] = pkg\n"
-    "spec.loader.exec_module(pkg)\n"
-    "from _shapecoll_core_worker.warm_workers import serve\n"
-    "sys.exit(serve(sys.argv[2] == 'solver'))\n"
-)
+from .worker_process import worker_bootstrap, worker_popen_kwargs
+
+_BOOTSTRAP = worker_bootstrap("core_dir = sys.argv[1]\n",
+                              "from _shapecoll_core_worker.warm_workers import serve\n"
+                              "sys.exit(serve(sys.argv[2] == 'solver'))\n")
 
 _lock = threading.Lock()
 _idle: list["WarmWorker"] = []  # started, not running a job
@@ -220,16 +214,13 @@ def start(n: int | None = None, solver: bool = True) -> int:
     if os.environ.get("SHAPECOLL_WARM_WORKERS", "").strip() == "0":  # the run without them (A/B timing)
         return 0
     n = worker_count() - 1 if n is None else int(n)
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
-               PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
-    kw = {"creationflags": getattr(subprocess, "CREATE_NO_WINDOW", 0)} if sys.platform == "win32" else {}
     core_dir = str(Path(__file__).resolve().parent)
     started = []
     for s in [False] * n + ([True] if solver else []):
         try:
             proc = subprocess.Popen([sys.executable, "-c", _BOOTSTRAP, core_dir, "solver" if s else "operators"],
-                                    env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                    stderr=subprocess.DEVNULL, bufsize=0, **kw)
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                    stderr=subprocess.DEVNULL, bufsize=0, **worker_popen_kwargs())
         except OSError:
             continue
         started.append(WarmWorker(proc, s))
