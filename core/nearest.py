@@ -54,6 +54,14 @@ def squared_distances(Y: np.ndarray, yy: np.ndarray, X: np.ndarray, xx: np.ndarr
     return np.maximum(D, 0.0, out=D)
 
 
+def _grouped(home: np.ndarray) -> list[np.ndarray]:
+    """Query indices (ascending within a group) sharing a nearest centre (home (m,): each
+    query's), at most GROUP_MAX per group, the groups by centre."""
+    order = np.argsort(home, kind="stable")
+    bounds = np.flatnonzero(np.diff(home[order])) + 1
+    return [g[a:a + GROUP_MAX] for g in np.split(order, bounds) for a in range(0, len(g), GROUP_MAX)]
+
+
 class CellIndex:
     """Exact search among the rows of X (n, k) (module docstring).
 
@@ -117,9 +125,7 @@ class CellIndex:
         for a in range(0, len(Y), 2048):
             home[a:a + 2048] = np.argmin(squared_distances(Y[a:a + 2048], yy[a:a + 2048], self.centres, self.cc),
                                          axis=1)
-        order = np.argsort(home, kind="stable")
-        bounds = np.flatnonzero(np.diff(home[order])) + 1
-        return [g[a:a + GROUP_MAX] for g in np.split(order, bounds) for a in range(0, len(g), GROUP_MAX)]
+        return _grouped(home)
 
     def _home_cells(self, Y: np.ndarray, yy: np.ndarray):
         """(groups, home (m,), Dc (m, n_cells) or None): _group_queries' groups, each query's
@@ -140,10 +146,7 @@ class CellIndex:
                 np.sqrt(np.maximum(D, 0.0, out=D), out=Dc[a:a + 2048])
 
         each(block, range(0, m, 2048))
-        order = np.argsort(home, kind="stable")
-        bounds = np.flatnonzero(np.diff(home[order])) + 1
-        groups = [g[a:a + GROUP_MAX] for g in np.split(order, bounds) for a in range(0, len(g), GROUP_MAX)]
-        return groups, home, Dc
+        return _grouped(home), home, Dc
 
     def _groups(self, Y: np.ndarray, yy: np.ndarray):
         """Yield (q, Dc): the groups of _group_queries and their queries' distances to every
