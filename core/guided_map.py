@@ -88,10 +88,10 @@ def joint_embeddings(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, guides
     s = weight * np.sqrt(K_INIT)
     more_A = ([(s, guides_A)] if weight > 0 else []) + ([(extra[2], extra[0])] if extra is not None else [])
     more_B = ([(s, guides_B)] if weight > 0 else []) + ([(extra[2], extra[1])] if extra is not None else [])
-    return _side_by_side(eA, more_A), _side_by_side(eB, more_B)
+    return _scaled_columns(eA, more_A), _scaled_columns(eB, more_B)
 
 
-def _side_by_side(first: np.ndarray, scaled) -> np.ndarray:
+def _scaled_columns(first: np.ndarray, scaled) -> np.ndarray:
     """[first, s_1 X_1, s_2 X_2, ...] for scaled [(s_i, X_i)], written into one array."""
     out = np.empty((len(first), first.shape[1] + sum(X.shape[1] for _, X in scaled)))
     out[:, :first.shape[1]] = first
