@@ -55,21 +55,36 @@ def bone_affine_points(stack_B: np.ndarray, images: np.ndarray, dominant_B: np.n
 
     stack_B (n_B, 3q): B's vertices in A's stacked space; images (n_B, 3q): their current
     images on A there; dominant_B (n_B,): each vertex's dominant bone (-1: none, the vertex
-    keeps its image); mass_B (n_B,): vertex areas (the fit's weights); ridge None: WARP_RIDGE."""
+    keeps its image); mass_B (n_B,): vertex areas (the fit's weights); ridge None: WARP_RIDGE.
+    Each bone's rows are gathered once and its poses fitted in stacked calls (the numbers of
+    _affine_fit pose by pose, bit for bit: numpy's stacked matmul, solve and det treat each
+    matrix of a stack alone; X Bot -> Y Bot's 53 bones x 12 poses x 3 rounds were 1908 calls)."""
     ridge = WARP_RIDGE if ridge is None else ridge
     n, q3 = stack_B.shape
+    q = q3 // 3
     out = np.array(images, float)
-    bones = [np.flatnonzero(dominant_B == j) for j in np.unique(dominant_B[dominant_B >= 0])]
     w = np.asarray(mass_B, float)
-    for p in range(q3 // 3):
-        sl = slice(3 * p, 3 * p + 3)
-        X1 = np.column_stack([stack_B[:, sl], np.ones(n)])
-        G = _affine_fit(X1, images[:, sl], w, None, 0.0)
-        for v in bones:
-            T = _affine_fit(X1[v], images[v, sl], w[v], G, ridge)
-            if np.linalg.det(T[:3]) <= 0:
-                continue  # a mirroring fit would flip the bone's texture: its images stay
-            out[v, sl] = X1[v] @ T
+    ones = np.ones(n)
+    G = [_affine_fit(np.column_stack([stack_B[:, 3 * p:3 * p + 3], ones]), images[:, 3 * p:3 * p + 3], w, None, 0.0)
+         for p in range(q)]
+    eye = np.eye(4)
+    for j in np.unique(dominant_B[dominant_B >= 0]):
+        v = np.flatnonzero(dominant_B == j)
+        X1 = np.empty((q, len(v), 4))  # the bone's homogeneous points, pose by pose (each a C-ordered block)
+        X1[:, :, :3] = stack_B[v].reshape(len(v), q, 3).transpose(1, 0, 2)
+        X1[:, :, 3] = 1.0
+        Y = np.ascontiguousarray(images[v].reshape(len(v), q, 3).transpose(1, 0, 2))
+        Xw = X1 * w[v][None, :, None]
+        Xt = Xw.transpose(0, 2, 1)
+        M = Xt @ X1
+        reg = ridge * M + (1e-3 * np.maximum(np.trace(M, axis1=1, axis2=2), 1e-300) / 4)[:, None, None] * eye
+        rhs = Xt @ Y
+        for p in range(q):
+            rhs[p] += reg[p] @ G[p]
+        T = np.linalg.solve(M + reg, rhs)
+        proper = ~(np.linalg.det(T[:, :3]) <= 0)  # a mirroring fit would flip the bone's texture: its images stay
+        for p in np.flatnonzero(proper):
+            out[v, 3 * p:3 * p + 3] = X1[p] @ T[p]
     return out
 
 
