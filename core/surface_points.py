@@ -286,44 +286,113 @@ def project_facing(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, 
     `faces`, barycentric (k, 3)).
     """
     v, f, pts, ids = _query_arrays(vertices, faces, points, face_subset, "project_facing")
-    if len(pts) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3))
-    tv = v[f[ids]]
-    fn = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
-    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+    return project_facing_groups(v, f, pts, normals, [(np.arange(len(pts)), ids)], n_candidates, min_cos)
+
+
+_FACING = Memo(2)  # facing_triangles' answers, by content (core.uv_prepare asks ahead)
+
+
+def facing_triangles(vertices: np.ndarray, faces: np.ndarray):
+    """((m, 3, 3) corners, (m, 3) unit normals, (m, 3) centroids, (m,) radii) of every
+    triangle: what project_facing_groups reads of the surface (read-only; kept by content)."""
+    v, f = np.asarray(vertices, float), np.asarray(faces, np.int64)
+
+    def parts():
+        tv = v[f]
+        fn = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+        cen = tv.mean(axis=1)
+        rad = np.linalg.norm(tv - cen[:, None], axis=2).max(axis=1)
+        for a in (tv, fn, cen, rad):
+            a.setflags(write=False)
+        return tv, fn, cen, rad
+
+    return _FACING.get(digest("facing", v, f), parts)
+
+
+def project_facing_groups(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray,
+                          groups, n_candidates: int = 32, min_cos: float = 0.0):
+    """project_facing for several groups of queries at once: groups [(rows, face_subset)],
+    rows indices into points (k, 3) / normals (k, 3), face_subset the face ids that group
+    searches (every row in at most one group). Each row's answer is project_facing(...,
+    points[rows], normals[rows], face_subset)'s, bit for bit (each group's candidates from
+    its own KD-tree, all groups' candidates tested in one pass: the texture map's ~40 groups
+    of a few hundred points cost 0.55 s one by one). Returns (triangles (k,) into `faces`,
+    barycentric (k, 3)); rows of no group get triangle 0, barycentric 0."""
+    v, f = np.asarray(vertices, float), np.asarray(faces, np.int64)
+    pts = np.asarray(points, float).reshape(-1, 3)
     qn = np.asarray(normals, float).reshape(-1, 3)
     qn = qn / np.maximum(np.linalg.norm(qn, axis=1, keepdims=True), 1e-300)
-    k = min(n_candidates, len(ids))
-    cen = tv.mean(axis=1)
-    rad = np.linalg.norm(tv - cen[:, None], axis=2).max(axis=1)
-    dc, cand = cKDTree(cen).query(pts, k=k)
-    cand = np.asarray(cand).reshape(len(pts), k)
-    dc = np.asarray(dc, float).reshape(len(pts), k)
+    tri = np.zeros(len(pts), np.int64)
+    bb = np.zeros((len(pts), 3))
+    groups = [(np.asarray(r, np.int64), np.asarray(i, np.int64)) for r, i in groups]
+    groups = [(r, i) for r, i in groups if len(r)]
+    if not groups:
+        return tri, bb
+    for _, ids in groups:
+        if len(ids) == 0:
+            raise SurfaceProjectionError("project_facing: no triangles to project on")
+    tv, fn, cen, rad = facing_triangles(v, f)
+
+    def candidates(group):  # one group's nearest centroids (the groups side by side: core.threads)
+        rows, ids = group
+        k = min(n_candidates, len(ids))
+        dc, cand = cKDTree(cen[ids]).query(pts[rows], k=k)
+        return k, rows, ids[np.asarray(cand).reshape(len(rows), k)], np.asarray(dc, float).reshape(len(rows), k)
+
+    by_k: dict = {}  # candidates per candidate count: (rows, (r, k) face ids, (r, k) centroid distances)
+    for k, rows, cand, dc in threads.each(candidates, groups):
+        by_k.setdefault(k, []).append((rows, cand, dc))
+    none_rows = []
+    for k, parts in by_k.items():
+        rows = np.concatenate([p[0] for p in parts])
+        cand = np.concatenate([p[1] for p in parts])
+        dc = np.concatenate([p[2] for p in parts])
+        # every row's answer is its own: one span of rows per thread (core.threads)
+        for (a, b), (t_k, b_k, none) in zip(*_spread(lambda a, b: _facing_tests(
+                tv, fn, rad, pts[rows[a:b]], qn[rows[a:b]], cand[a:b], dc[a:b], min_cos), len(rows))):
+            tri[rows[a:b]], bb[rows[a:b]] = t_k, b_k
+            none_rows.append(rows[a:b][none])
+    none = np.zeros(len(pts), bool)
+    none[np.concatenate(none_rows)] = True
+    if none.any():  # no facing candidate: the exact closest point among the group's triangles
+        for rows, ids in groups:
+            r = rows[none[rows]]
+            if len(r):
+                tri[r], bb[r], _ = project_to_surface(v, f, pts[r], face_subset=ids)
+    return tri, bb
+
+
+def _spread(fn, n: int, min_size: int = CHUNK // 2):
+    """(spans, [fn(a, b) for each span]) over threads.spans(n, min_size), side by side."""
+    cuts = threads.spans(n, min_size)
+    return cuts, threads.each(lambda ab: fn(*ab), cuts)
+
+
+def _facing_tests(tv, fn, rad, pts, qn, cand, dc, min_cos):
+    """project_facing's tests of the queries pts (r, 3) with unit directions qn (r, 3)
+    against their candidate faces cand (r, k) (nearest centroid first, at distances dc
+    (r, k)): (triangle (r,), barycentric (r, 3), (r,) bool no facing candidate)."""
+    n, k = cand.shape
     ti = cand.ravel()
-    facing = np.einsum("ij,ij->i", fn[ti], qn[np.repeat(np.arange(len(pts)), k)]) > min_cos
+    facing = np.einsum("ij,ij->i", fn[ti], qn[np.repeat(np.arange(n), k)]) > min_cos
     # the candidates are tested nearest centroid first; one whose centroid is farther than
     # the best facing distance so far plus its radius cannot be closer, and is not tested
     d = np.full(len(ti), np.inf)
     bary = np.zeros((len(ti), 3))
     first = min(k, 8)
-    test = facing.reshape(len(pts), k).copy()
+    test = facing.reshape(n, k).copy()
     test[:, first:] = False
     for rnd in range(2):
         if rnd == 1:
-            bound = d.reshape(len(pts), k)[:, :first].min(axis=1)
-            test = facing.reshape(len(pts), k) & (dc - rad[cand] <= bound[:, None] * (1 + 1e-9))
+            bound = d.reshape(n, k)[:, :first].min(axis=1)
+            test = facing.reshape(n, k) & (dc - rad[cand] <= bound[:, None] * (1 + 1e-9))
             test[:, :first] = False
         t = np.flatnonzero(test.ravel())
         qi = t // k
         q, bary[t] = closest_points_on_triangles(pts[qi], *_corners(tv, ti[t]))
         d[t] = np.linalg.norm(q - pts[qi], axis=1)
-    d = d.reshape(len(pts), k)
+    d = d.reshape(n, k)
     j = d.argmin(axis=1)
-    pick = np.arange(len(pts)) * k + j
-    tri = ids[ti[pick]]
-    bb = bary[pick]
-    none = ~np.isfinite(d[np.arange(len(pts)), j])
-    if none.any():
-        t2, b2, _ = project_to_surface(v, f, pts[none], face_subset=ids)
-        tri[none], bb[none] = t2, b2
-    return tri, bb
+    pick = np.arange(n) * k + j
+    return ti[pick], bary[pick], ~np.isfinite(d[np.arange(n), j])

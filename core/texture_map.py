@@ -25,7 +25,7 @@ What the texture is carried through instead, on the welded target:
    (robust-laplacian), W its lumped mass but 0 at stray vertices (mapped onto a piece not
    owned: their residual is filled in from their neighbours), t = (SMOOTHING x bounding-box
    diagonal)^2; pieces do not exchange information (L is block-diagonal over the pieces);
-5. the smoothed points projected onto the owned pieces (core.surface_points.project_facing:
+5. the smoothed points projected onto the owned pieces (core.surface_points.project_facing_groups:
    the nearest triangle facing the same way as the target's normal there), a point on an
    edge or vertex named by core.triangle_naming's rule (not by the search's rounding).
 
@@ -55,7 +55,7 @@ from scipy.sparse.linalg import splu
 from .content_memo import Memo, digest
 from .errors import MeshError
 from .metrics import COLLAPSE_RATIO
-from .surface_points import project_facing
+from .surface_points import project_facing_groups
 from .triangle_naming import canonical_triangles, neighbour_means
 
 SMOOTHING = 0.01  # smoothing length of the residual, times the target's bounding-box diagonal
@@ -359,14 +359,10 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     keys, group = np.unique(allowed, axis=0, return_inverse=True)
     vg = np.asarray(group).ravel()[t_piece]
 
-    def project(points, which):
-        out_t = np.zeros(len(which), np.int64)
-        out_b = np.zeros((len(which), 3))
-        for gi in np.unique(vg[which]):
-            sel = np.flatnonzero(vg[which] == gi)
-            out_t[sel], out_b[sel] = project_facing(sv, sf, points[which[sel]], normal[which[sel]],
-                                                    face_subset=np.flatnonzero(keys[gi][tri_piece] & ~hidden))
-        return out_t, out_b
+    def project(points, which):  # each group of pieces onto the source triangles it owns, all groups in one pass
+        groups = [(np.flatnonzero(vg[which] == gi), np.flatnonzero(keys[gi][tri_piece] & ~hidden))
+                  for gi in np.unique(vg[which])]
+        return project_facing_groups(sv, sf, points[which], normal[which], groups)
 
     out_t, out_b = project(Q, np.arange(n_w))
     # large mirrored regions turned back (their images become a proper similarity's), each

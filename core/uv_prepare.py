@@ -6,7 +6,7 @@
 Carrying a texture (core.texture_map, core.uv_transfer.transfer_corner_uvs,
 core.texture_quality; the add-on's uv.transfer_uvs) reads much that depends on the two
 surfaces alone: the source's UV islands, its textureless triangles, its UV-continuous
-neighbours, its welded pieces and normals, the KD-trees over its textured triangles, its own
+neighbours, its welded pieces and normals, its triangles' normals and centroids, the KD-trees over its textured triangles, its own
 UV stretch; the target welded and its robust Laplacian; the rest-pose baseline of the bone
 agreement. Each of those functions keeps its answers by content (core.content_memo), so
 calling them here once the surfaces are known (the dense map's base shapes: its base pair,
@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .rig import rest_pose_nearest
-from .surface_points import triangle_index
+from .surface_points import facing_triangles, triangle_index
 from .texture_map import hidden_triangles, source_surface, welded_target
 from .texture_quality import source_quality
 from .uv_islands import chart_adjacency, uv_islands
@@ -38,6 +38,7 @@ def warm_up(source_vertices, source_faces, source_uvs, target_vertices, target_f
     islands = uv_islands(sf, suv, sv)
     hidden = hidden_triangles(sv, sf, suv, islands)
     source_surface(sv, sf)
+    facing_triangles(sv, sf)  # the texture map's facing projection
     chart_adjacency(sf, suv, sv)
     # the transfer's nearest triangles to the faces' mapped centroids: among the textured ones
     triangle_index(sv, sf, np.flatnonzero(~hidden) if hidden.any() else None).build_trees()
