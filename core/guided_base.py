@@ -41,6 +41,8 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
     t = {"icp": 0.0}
     t0 = time.perf_counter()
     report(progress, INTERMAP, 0.0)
+    # the point map's smoothing operator needs no map: built beside the searches (core.threads.ahead)
+    smoothing = None if method == "nearest" else gm.smoothing_ahead(mB, db.basis.operator.welded)
     C = gm.guided_functional_map(phiA, phiB, massA, massB, da.basis.eigenvalues, db.basis.eigenvalues,
                                  guides.a, guides.b, k0)
     t["intermap_solve"] = time.perf_counter() - t0
@@ -73,7 +75,8 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
         guard = None if rig is None else slice(first + rig[0], first + rig[1])
         # the welded base meshes of the bases' operators: the graph of A both searches walk on, B's seam copies
         g, wB = gm.SurfaceGraph(mA, da.basis.operator.welded), db.basis.operator.welded
-        tri, bc = gm.guided_pointmap(mA, mB, eA, eB, stack_A, seed=settings.seed, guard=guard, graph=g, welded_B=wB)
+        tri, bc = gm.guided_pointmap(mA, mB, eA, eB, stack_A, seed=settings.seed, guard=guard, graph=g, welded_B=wB,
+                                     smoothing=smoothing)
         if guard is not None and bone_warp.WARP_ROUNDS > 0:
             tri, bc = bone_warp.bone_warped_map(A, B, use, (ia, ib), tri, bc, stack_A, massB, eA[:, guard],
                                                 eB[:, guard], graph=g, welded_B=wB)

@@ -291,11 +291,25 @@ def smoothing_operator(mesh_B: Mesh, length: float, welded=None):
     return w.weld, solve, S
 
 
-def smooth_on(mesh_B: Mesh, P: np.ndarray, length: float, welded=None) -> np.ndarray:
+def smoothing_ahead(mesh_B: Mesh, welded=None, smooth_rings: float | None = None):
+    """A Future (core.threads.ahead) of guided_pointmap's smoothing operator for B
+    (smoothing_operator(mesh_B, smooth_rings * mean_edge(mesh_B), welded); smooth_rings None:
+    SMOOTH_RINGS), which needs no map: started before the searches, its robust Laplacian
+    (which holds the GIL) and factorisation run beside them instead of after (the same numbers)."""
+    from .threads import ahead
+
+    rings = SMOOTH_RINGS if smooth_rings is None else smooth_rings
+    return ahead(lambda: smoothing_operator(mesh_B, rings * mean_edge(mesh_B), welded), name="shapecoll-smoothing")
+
+
+def smooth_on(mesh_B: Mesh, P: np.ndarray, length: float, welded=None, operator=None) -> np.ndarray:
     """(n_B, p): the points P (n_B, p) (one per vertex of B) after one implicit heat step of
     `length` over B's surface (smoothing_operator; welded: weld_mesh(mesh_B) when the caller
-    has it); vertices welded together share the result."""
-    weld, solve, S = smoothing_operator(mesh_B, length, welded)
+    has it; operator: smoothing_operator(mesh_B, length, welded)'s result when the caller has
+    it, or a Future of it); vertices welded together share the result."""
+    if operator is None:
+        operator = smoothing_operator(mesh_B, length, welded)
+    weld, solve, S = operator.result() if hasattr(operator, "result") else operator
     nw = S.shape[0]
     cnt = np.maximum(np.bincount(weld, minlength=nw), 1).astype(float)
     Pw = np.zeros((nw, P.shape[1]))
@@ -307,7 +321,7 @@ def smooth_on(mesh_B: Mesh, P: np.ndarray, length: float, welded=None) -> np.nda
 def guided_pointmap(mesh_A: Mesh, mesh_B: Mesh, emb_A: np.ndarray, emb_B: np.ndarray,
                     stack_A: np.ndarray | None, smooth_rings: float | None = None, seed: int = 0,
                     guard: slice | None = None, graph: SurfaceGraph | None = None,
-                    welded_B=None) -> tuple[np.ndarray, np.ndarray]:
+                    welded_B=None, smoothing=None) -> tuple[np.ndarray, np.ndarray]:
     """(triangles (n_B,) into mesh_A.faces, barycentric (n_B, 3)): each row of emb_B (n_B, p)
     to its point on A's surface embedded by emb_A (n_A, p) (nearest_start, then project_near),
     then, with stack_A (n_A, q) and smooth_rings > 0, those points smoothed over B in the
@@ -316,7 +330,9 @@ def guided_pointmap(mesh_A: Mesh, mesh_B: Mesh, emb_A: np.ndarray, emb_B: np.nda
     smoothing must not cross: a vertex keeps its unsmoothed point where the smoothed one
     is farther from it in those columns than 1 + GUARD_SLACK times, plus GUARD_SLACK times
     their RMS row norm on B (smoothing across a bone border would undo the rig's say).
-    graph: SurfaceGraph(mesh_A), welded_B: weld_mesh(mesh_B), when the caller has them.
+    graph: SurfaceGraph(mesh_A), welded_B: weld_mesh(mesh_B), smoothing:
+    smoothing_ahead(mesh_B, welded_B, smooth_rings) (the smoothing step's operator, a Future),
+    when the caller has them.
     The searches run once per welded vertex of B where the queries allow (per_welded)."""
     smooth_rings = SMOOTH_RINGS if smooth_rings is None else smooth_rings
     g = SurfaceGraph(mesh_A) if graph is None else graph
@@ -329,7 +345,7 @@ def guided_pointmap(mesh_A: Mesh, mesh_B: Mesh, emb_A: np.ndarray, emb_B: np.nda
     P = per_welded(wB.weld, lambda f_, b_: on_faces(g.faces, f_, b_, sw), face, bary)
     # the step spans `smooth_rings` of B's edges (one of A's, when A is the coarser, smoothed
     # more and collapsed more: Soldier -> Michelle 43 % -> 47 % of B's triangles)
-    X = smooth_on(mesh_B, P, smooth_rings * mean_edge(mesh_B), wB)
+    X = smooth_on(mesh_B, P, smooth_rings * mean_edge(mesh_B), wB, smoothing)
     corner = g.faces[face, np.argmax(bary, axis=1)]
     face1, bary1 = per_welded(wB.weld, lambda Xq, c: project_near(g, sw, Xq, walk_to_nearest(g, sw, Xq, c)), X, corner)
     if guard is not None:

@@ -8,13 +8,14 @@ threads only share its cores; the answers are the same either way.
 
 spans(n, min_size) cuts n items into one contiguous span per thread (no shorter than min_size);
 side_by_side(first, second) runs two independent computations at once (always a second
-thread); in_background(fn, *args) starts one whose result nobody waits for (a warm-up).
+thread); in_background(fn, *args) starts one whose result nobody waits for (a warm-up);
+ahead(fn, *args) starts one whose result is asked for later (a Future).
 """
 from __future__ import annotations
 
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 MAX_THREADS = 4
 
@@ -68,3 +69,19 @@ def in_background(fn, *args, name: str = "shapecoll-background") -> threading.Th
     t = threading.Thread(target=run, name=name, daemon=True)
     t.start()
     return t
+
+
+def ahead(fn, *args, name: str = "shapecoll-ahead") -> Future:
+    """A Future of fn(*args), computed now on a daemon thread: .result() waits for it and
+    returns its value or raises its exception (work whose inputs are known before it is
+    needed, started early to run beside what comes first; the same result as calling it then)."""
+    out: Future = Future()
+
+    def run():
+        try:
+            out.set_result(fn(*args))
+        except BaseException as e:  # noqa: BLE001 (handed to whoever asks for the result)
+            out.set_exception(e)
+
+    threading.Thread(target=run, name=name, daemon=True).start()
+    return out
