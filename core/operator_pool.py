@@ -10,8 +10,9 @@ same arrays, so the operators are the same as built here, bit for bit; a worker 
 (or is not available) only means its share is built here. SHAPECOLL_WORKERS sets how many
 processes share the work (this one included; default: the CPU count, at most MAX_WORKERS;
 1 builds everything here). Where workers were started ahead (core.warm_workers: the batch
-starts them while it samples the frames), an idle one takes a share or a BasisPrefetch
-instead of a new process, with no start-up to wait for.
+starts them while it samples the frames), the idle ones share the operators mesh by mesh from
+the first one on (each process builds the next mesh no other has claimed: `claim`), and one
+takes a BasisPrefetch instead of a new process, with no start-up to wait for.
 """
 from __future__ import annotations
 
@@ -79,14 +80,19 @@ def unpack(z) -> LaplaceOperator:
                            WeldedMesh(z["wv"], z["wf"], z["ww"], z["wk"]))
 
 
-def worker_main(inputs: str, outputs: str, kind: str, k: int | None = None) -> int:
+def worker_main(inputs: str, outputs: str, kind: str, k: int | None = None, claims: str | None = None,
+                order: list[int] | None = None) -> int:
     """In a worker process: the operator of every mesh in `inputs` (v0, f0, v1, f1, ...),
     written to outputs_<i>.npz (pack's arrays); with k, also its first k eigenpairs
-    (core.laplacian.spectral_basis; arrays "evals", "evecs")."""
+    (core.laplacian.spectral_basis; arrays "evals", "evecs"). With `claims` (a folder), only
+    the meshes this worker claims there first (`claim`), tried in `order` (default: last first)."""
     with np.load(inputs) as z:
         n = len(z.files) // 2
-        meshes = [Mesh(z[f"v{i}"], z[f"f{i}"], name=f"worker mesh {i}") for i in range(n)]
-    for i, mesh in enumerate(meshes):
+        given = [(z[f"v{i}"], z[f"f{i}"]) for i in range(n)]
+    for i in (range(n) if claims is None else (order if order is not None else range(n - 1, -1, -1))):
+        if claims is not None and not claim(claims, i):
+            continue
+        mesh = Mesh(*given[i], name=f"worker mesh {i}")
         out = f"{outputs}_{i}.npz"
         op = laplace_operator(mesh, kind=kind)
         arrays = pack(op)
@@ -96,6 +102,16 @@ def worker_main(inputs: str, outputs: str, kind: str, k: int | None = None) -> i
         np.savez(out + ".tmp.npz", **arrays)
         os.replace(out + ".tmp.npz", out)
     return 0
+
+
+def claim(folder: str | Path, i: int) -> bool:
+    """Take mesh i of a shared build (build_operators with warm workers): True for the one
+    process that creates folder/i first (an exclusive create), False for every other."""
+    try:
+        os.close(os.open(os.path.join(folder, str(int(i))), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return False
+    return True
 
 
 def directory_worker_main(directory: str, outputs: str, kind: str, max_vertices: int, base: int = -1,
@@ -396,6 +412,11 @@ def build_operators(meshes: list[Mesh], kind: str = "auto", workers: int | None 
     if n == 0:
         return []
     workers = worker_count() if workers is None else max(1, int(workers))
+    from .warm_workers import idle_count
+
+    warm = min(idle_count(), workers - 1, n - 1) if _usable_python() else 0
+    if warm > 0:
+        return _claimed_operators(meshes, kind, warm, progress, stage)
     ops: list[LaplaceOperator | None] = [None] * n
     t0 = time.perf_counter()
     ops[0] = laplace_operator(meshes[0], kind=kind)
@@ -408,10 +429,7 @@ def build_operators(meshes: list[Mesh], kind: str = "auto", workers: int | None 
             ops[i] = laplace_operator(meshes[i], kind=kind)
             report(progress, stage, (i + 1) / n)
         return ops
-    from .warm_workers import idle_count
-
-    # warm workers (core.warm_workers) have no start-up to make up for
-    shares = split_shares(rest, n_proc, per_op, 0.0 if idle_count() >= n_proc - 1 else None)
+    shares = split_shares(rest, n_proc, per_op)
     with tempfile.TemporaryDirectory(prefix="shapecoll_ops_") as tmp:
         folder = Path(tmp)
         procs = [(f"w{j}", _start_worker([meshes[i] for i in share], kind, folder, f"w{j}"), share)
@@ -446,3 +464,62 @@ def build_operators(meshes: list[Mesh], kind: str = "auto", workers: int | None 
                     proc.wait()
     return ops
 
+
+def _claimed_operators(meshes: list[Mesh], kind: str, n_workers: int, progress, stage: str) -> list[LaplaceOperator]:
+    """build_operators with n_workers idle warm workers (core.warm_workers: no start-up, so
+    no first operator to time): every process builds the next mesh no other has claimed
+    (`claim`), this one from the first, the workers from the last, so all end within one
+    operator of each other whatever each one's speed (the static shares of split_shares had
+    this process wait ~0.6 s for the worker on the lead's X Bot -> Y Bot timeline). What a
+    worker did not write (it failed) is built here."""
+    from . import warm_workers
+
+    n = len(meshes)
+    ops: list[LaplaceOperator | None] = [None] * n
+    with tempfile.TemporaryDirectory(prefix="shapecoll_ops_") as tmp:
+        folder = Path(tmp)
+        claims = folder / "claims"
+        claims.mkdir()
+        inputs = folder / "in.npz"
+        arrays = {}
+        for i, m in enumerate(meshes):
+            arrays[f"v{i}"], arrays[f"f{i}"] = m.vertices, m.faces
+        np.savez(inputs, **arrays)
+        jobs = []
+        for j in range(n_workers):
+            w = warm_workers.take()
+            if w is None:
+                break
+            start = n - 1 - j * n // n_workers  # worker j starts its way down from here
+            order = [(start - i) % n for i in range(n)]
+            jobs.append((f"w{j}", w.submit({"do": "operators", "inputs": str(inputs), "outputs": str(folder / f"w{j}"),
+                                            "kind": kind, "k": None, "claims": str(claims), "order": order})))
+        try:
+            done, slowest = 0, 0.0
+            for i in range(n):
+                if claim(claims, i):
+                    t0 = time.perf_counter()
+                    ops[i] = laplace_operator(meshes[i], kind=kind)
+                    slowest = max(slowest, time.perf_counter() - t0)
+                    done += 1
+                    report(progress, stage, done / n)
+            for _, job in jobs:  # each has at most the one operator it is building left
+                try:
+                    job.wait(timeout=10 * slowest + 60)
+                except subprocess.TimeoutExpired:
+                    job.kill()
+            for i in range(n):
+                if ops[i] is None:
+                    out = [folder / f"{tag}_{i}.npz" for tag, _ in jobs if (folder / f"{tag}_{i}.npz").is_file()]
+                    if out:  # (written, then renamed: complete)
+                        with np.load(out[0]) as z:
+                            ops[i] = unpack(z)
+                    else:  # its worker failed: built here (a bad mesh raises its own error here)
+                        ops[i] = laplace_operator(meshes[i], kind=kind)
+                    done += 1
+                    report(progress, stage, done / n)
+        finally:
+            for _, job in jobs:
+                if job.poll() is None:
+                    job.kill()
+    return ops

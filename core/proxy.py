@@ -39,6 +39,7 @@ from .collection import Collection
 from .functional_maps import welded_vertex_map
 from .laplacian import SpectralCache, mesh_key, weld_mesh
 from .mesh import Mesh
+from . import proxy_prefetch
 from .operator_pool import BasisPrefetch, BasisThread
 from .resampling import decimated
 from .settings import MethodSettings
@@ -78,17 +79,31 @@ def collection_proxy(col: Collection, n_vertices: int = PROXY_VERTICES,
     `above` welded vertices or its shapes do not share the first one's faces."""
     if not shares_first_faces(col):
         return None
+    started = proxy_prefetch.claim(col.shapes[0], n_vertices)  # in a warm worker (core.proxy_prefetch)
     w = weld_mesh(col.shapes[0])
     if len(w.vertices) <= max(above, n_vertices):
+        if started is not None:
+            started.result()  # (its worker back among the idle ones)
         return None
     n = len(w.weld)
     rep = np.full(len(w.vertices), -1, np.int64)
     rep[w.weld[::-1]] = np.arange(n)[::-1]  # first original vertex of every welded vertex
-    rs = decimated(w.vertices, w.faces, n_vertices)
+    rs = None if started is None else started.result()
+    if rs is None:  # none started, or its worker failed
+        rs = decimated(w.vertices, w.faces, n_vertices)
     op = rs.operator.tocsr()
     kept = rep[op.indices[op.indptr[:-1]]]  # decimation keeps a subset: one old vertex per row
     shapes = [Mesh(s.vertices[kept], rs.faces, name=f"{s.name} (proxy)") for s in col.shapes]
     return CollectionProxy(Collection(shapes, [], name=col.name), kept)
+
+
+def start_proxy(first: Mesh) -> bool:
+    """Start the decimation collection_proxy needs for a collection whose first shape is
+    `first` in an idle warm worker (core.proxy_prefetch), nothing when `first` has at most
+    PROXY_ABOVE vertices; True when started (or running already)."""
+    if first.n_vertices <= PROXY_ABOVE:
+        return False
+    return proxy_prefetch.start(first, PROXY_VERTICES)
 
 
 def lifted_differences(col: Collection, proxy: CollectionProxy, d: ShapeDifferences, cache: SpectralCache,
@@ -128,8 +143,12 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
     settings = settings or MethodSettings()
     cache = cache or SpectralCache(settings.laplacian)
     t0 = time.perf_counter()
-    # the two decimations side by side (numpy and scipy.sparse release the GIL for most of one:
-    # X Bot and Y Bot at load ~15, 12.8-15.9 s one after the other against 9.2-11.0 s; the same arrays)
+    # the two decimations side by side: B's in an idle warm worker when A's was not started in one
+    # (core.proxy_prefetch: the batch starts A's while it samples B), else on a thread here (numpy and
+    # scipy.sparse release the GIL for part of one: X Bot and Y Bot at load ~15, 12.8-15.9 s one after
+    # the other against 9.2-11.0 s; the same arrays either way)
+    if shares_first_faces(B):
+        start_proxy(B.shapes[0])
     with ThreadPoolExecutor(max_workers=2) as pool:
         pa, pb = pool.map(lambda c: collection_proxy(c, PROXY_VERTICES, PROXY_ABOVE), (A, B))
     if pa is None and pb is None:

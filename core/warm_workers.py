@@ -10,6 +10,8 @@ import everything meanwhile and then wait for jobs. Jobs (one at a time per work
 - "operators": core.operator_pool.worker_main's files (operators, optionally an eigenbasis),
   what build_operators' shares and BasisPrefetch run; operator_pool takes an idle warm worker
   before starting a new process (`take`, `WarmJob` looks like the Popen it replaces);
+- "decimate": core.proxy_prefetch.decimate_files (a matching proxy's decimation, started
+  while this process samples or decimates the other side);
 - "certify": core.procrustes.procrustes_match(P, Q, certify=True) (`certificate`: the
   matching's PM-SDP certificate), in the worker that imported cvxpy. That worker runs nothing
   but this core, so it imports cvxpy with core.solver_import.DEFER_SCIPY set, as
@@ -66,9 +68,13 @@ def serve(solver: bool) -> int:
             if job["do"] == "operators":
                 from .operator_pool import worker_main
 
-                worker_main(job["inputs"], job["outputs"], job["kind"], job.get("k"))
+                worker_main(job["inputs"], job["outputs"], job["kind"], job.get("k"), job.get("claims"), job.get("order"))
             elif job["do"] == "certify":
                 _certify_files(job["inputs"], job["outputs"])
+            elif job["do"] == "decimate":
+                from .proxy_prefetch import decimate_files
+
+                decimate_files(job["inputs"], job["outputs"])
             else:
                 raise ValueError(f"unknown job {job['do']!r}")
             answer = "ok"

@@ -116,6 +116,7 @@ def _modules(pkg) -> SimpleNamespace:
                            transaction=mod("transaction"), errors=mod("core.errors"),
                            outputs=mod("core.outputs"), settings=mod("core.settings"),
                            rig_pose_generator=mod("core.rig_pose_generator"), warm_workers=mod("core.warm_workers"),
+                           proxy=mod("core.proxy"), proxy_prefetch=mod("core.proxy_prefetch"),
                            progress=mod("core.progress"))
 
 
@@ -141,6 +142,7 @@ def compute(plan: Plan, mods, context) -> Computed:
     try:
         return _compute(plan, mods, context)
     finally:
+        mods.proxy_prefetch.forget()  # a decimation started and not used (a failure, no proxies)
         mods.warm_workers.stop(wait=False)  # their exit (~0.5 s on the lead's idle timeline) beside the write-back
 
 
@@ -151,8 +153,9 @@ def _compute(plan: Plan, mods, context) -> Computed:
         sa, sb, t_sample, generation = ops_run.sample_rig_pair(context, plan.source, plan.target, plan.rig_poses,
                                                                plan.settings.seed, plan.uv or "")
     else:
+        # the source's matching proxy decimated in a warm worker while the target is sampled (core.proxy.start_proxy)
         sa, sb, t_sample = ops_run.sample_pair(context, plan.source, plan.target, plan.source_req, plan.target_req,
-                                               plan.uv or "")
+                                               plan.uv or "", on_source=lambda s: mods.proxy.start_proxy(s.mesh(0)))
     if plan.uv:  # every refusal of the UV write-back that does not need the map, before the work
         mods.uv.check_transfer(context, plan.source, plan.target, plan.uv, plan.uv_new, source_sample=sa,
                                target_sample=sb)

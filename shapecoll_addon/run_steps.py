@@ -1,8 +1,8 @@
 """The main-thread steps of a run around run_compute.compute: sample both sides, write the
 result back; run_sync chains them.
 
-sample_pair(context, source_obj, target_obj, source_req, target_req, uv_name) -> (sample_a, sample_b, seconds)
-    both sides sampled (main thread; nothing stored).
+sample_pair(context, source_obj, target_obj, source_req, target_req, uv_name, on_source) -> (sample_a, sample_b, seconds)
+    both sides sampled (main thread; nothing stored; on_source(sample_a) before the target).
 sample_rig_pair(context, source_obj, target_obj, n_poses, seed, uv_name) -> (sample_a, sample_b, seconds, info)
     both sides in the rest pose and n generated poses (samples of mode "RIG_POSES"); info:
     how the poses were generated (rig_poses.RigPoseSamples.info).
@@ -32,16 +32,20 @@ def sample_rig_pair(context, source_obj, target_obj, n_poses: int, seed: int, uv
     rs = rig_poses.sample_rig_poses(context, source_obj, target_obj, n_poses, seed, uv_name)
     return rs.sample_a, rs.sample_b, time.perf_counter() - t0, rs.info
 
-def sample_pair(context, source_obj, target_obj, source_req: dict, target_req: dict, uv_name: str = ""):
+def sample_pair(context, source_obj, target_obj, source_req: dict, target_req: dict, uv_name: str = "",
+                on_source=None):
     """(sample_a, sample_b, seconds): both sides sampled as asked (main thread; nothing is
     stored, the scene is left as it was). source_req/target_req: {"mode", "frames", "keys"}
-    as for ops_sample.sample_side. Raises SamplingError naming the object."""
+    as for ops_sample.sample_side. on_source(sample_a), when given, is called before the target
+    is sampled (what the core can start meanwhile: batch.py). Raises SamplingError naming the object."""
     from .ops_sample import check_sides, sample_side
 
     t0 = time.perf_counter()
     check_sides(source_obj, target_obj, context.scene)
     sample_a, _ = sample_side(context, "source", source_obj, source_req["mode"], source_req.get("frames"),
                               source_req.get("keys"), uv_name, save=False)
+    if on_source is not None:
+        on_source(sample_a)
     sample_b, _ = sample_side(context, "target", target_obj, target_req["mode"], target_req.get("frames"),
                               target_req.get("keys"), "", save=False)
     return sample_a, sample_b, time.perf_counter() - t0

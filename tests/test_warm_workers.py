@@ -1,6 +1,7 @@
 """core.warm_workers: workers started ahead give what this process computes, bit for bit, and
 whatever they cannot do is done here."""
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -49,14 +50,19 @@ def warm(monkeypatch):
 
 def test_warm_workers_build_and_certify_what_is_built_here(warm, monkeypatch):
     assert warm.start(solver=True) == 2 and warm.idle_count() == 1 and warm.idle_count(solver=True) == 1
+    assert all(w.answer(120) == "ready" for w in warm._idle)  # imports done (a loaded machine takes seconds)
     ms = meshes(5)
-    monkeypatch.setattr(operator_pool, "PARALLEL_MIN_SECONDS", 0.0)  # share even this little work
-    jobs = []
-    real = operator_pool._start_worker
-    monkeypatch.setattr(operator_pool, "_start_worker", lambda *a: jobs.append(real(*a)) or jobs[-1])
+    jobs, here = [], []
+    real = warm_workers.WarmWorker.submit
+    monkeypatch.setattr(warm_workers.WarmWorker, "submit", lambda w, job: jobs.append(job) or real(w, job))
+    build = operator_pool.laplace_operator  # this process slower than the worker: the worker claims more
+    monkeypatch.setattr(operator_pool, "laplace_operator",
+                        lambda m, kind: here.append(m.name) or time.sleep(0.5) or build(m, kind=kind))
     ops = operator_pool.build_operators(ms, "point_cloud", workers=2)
-    assert [type(j).__name__ for j in jobs] == ["WarmJob"] and jobs[0].returncode == 0
-    assert all(same_operator(a, operator_pool.laplace_operator(m, kind="point_cloud")) for a, m in zip(ops, ms))
+    monkeypatch.setattr(operator_pool, "laplace_operator", build)
+    assert [j["do"] for j in jobs] == ["operators"] and jobs[0]["order"] == [4, 3, 2, 1, 0]
+    assert here[0] == "blob0" and 1 <= len(here) < 5  # this process from the first, the worker from the last
+    assert all(same_operator(a, build(m, kind="point_cloud")) for a, m in zip(ops, ms))
     assert warm.idle_count() == 1  # back among the idle ones
     # BasisPrefetch takes the same worker (not the solver's): the basis built here, bit for bit
     cache = SpectralCache("point_cloud")
@@ -106,3 +112,53 @@ def test_what_no_worker_can_do_is_done_here(warm, monkeypatch):
     monkeypatch.delenv("SHAPECOLL_WORKERS")
     monkeypatch.setattr(operator_pool, "core_free", lambda: False)
     assert warm.start() == 0 and warm.take() is None
+
+
+def test_a_proxy_decimated_in_a_warm_worker_is_the_one_decimated_here(warm):
+    """core.proxy_prefetch: collection_proxy takes the decimation started in a warm worker
+    (the same proxy bit for bit) and the worker goes back to the idle ones; one started and
+    never claimed is dropped by forget(); a worker that died only means the decimation is
+    done here."""
+    from core import proxy, proxy_prefetch
+    from core.collection import Collection
+
+    col = Collection(meshes(3), [], name="blobs")
+    here = proxy.collection_proxy(col, 300, above=0)
+    assert warm.start(n=1, solver=False) == 1
+    assert proxy_prefetch.start(col.shapes[0], 300) and warm.idle_count() == 0
+    assert proxy_prefetch.start(col.shapes[0], 300)  # running already: not started twice
+    got = proxy.collection_proxy(col, 300, above=0)
+    assert proxy_prefetch.claim(col.shapes[0], 300) is None and warm.idle_count() == 1
+    assert np.array_equal(got.vertices, here.vertices) and len(np.unique(got.vertices)) == 300
+    assert all(np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+               for a, b in zip(got.collection.shapes, here.collection.shapes))
+    assert proxy_prefetch.start(col.shapes[1], 300)
+    proxy_prefetch.forget()
+    assert warm.idle_count() == 1 and proxy_prefetch.claim(col.shapes[1], 300) is None
+    assert proxy_prefetch.start(col.shapes[0], 300)
+    worker = proxy_prefetch._started[next(iter(proxy_prefetch._started))].job.worker
+    worker.proc.kill()
+    worker.proc.wait()
+    got = proxy.collection_proxy(col, 300, above=0)
+    assert np.array_equal(got.vertices, here.vertices) and warm.idle_count() == 0
+    assert not proxy_prefetch.start(col.shapes[0], 300)  # no idle worker: nothing started
+
+
+def test_operators_a_warm_worker_claimed_and_did_not_write_are_built_here(warm, monkeypatch):
+    """A warm worker that dies in a shared build (build_operators, claims): what it claimed and
+    did not write is built here, the same operators."""
+    assert warm.start(n=1, solver=False) == 1
+    real_submit, real_claim = warm_workers.WarmWorker.submit, operator_pool.claim
+
+    def submit_then_die(w, job):
+        out = real_submit(w, job)
+        w.proc.kill()
+        return out
+
+    monkeypatch.setattr(warm_workers.WarmWorker, "submit", submit_then_die)
+    # the last mesh taken by the worker before it died (as this process sees it)
+    monkeypatch.setattr(operator_pool, "claim", lambda folder, i: i != 3 and real_claim(folder, i))
+    ms = meshes(4)
+    ops = operator_pool.build_operators(ms, "point_cloud", workers=2)
+    assert all(same_operator(a, operator_pool.laplace_operator(m, kind="point_cloud")) for a, m in zip(ops, ms))
+    assert warm.idle_count() == 0  # the dead worker is dropped
