@@ -35,7 +35,7 @@ from .laplacian import connected_pieces, weld_mesh
 from .mesh import Mesh
 from .motion import ring_matrix
 from .pointmap import closest_in_triangle
-from .threads import each
+from .threads import each, spans
 
 POSITION_WEIGHT = 3.0  # weight of the stacked positions in the joint space (as the guides')
 K_INIT = 20  # basis size of the guided solve (ZoomOut then grows it to k1)
@@ -91,14 +91,20 @@ def joint_embeddings(C: np.ndarray, phi_A: np.ndarray, phi_B: np.ndarray, guides
     return _scaled_columns(eA, more_A), _scaled_columns(eB, more_B)
 
 
-def _scaled_columns(first: np.ndarray, scaled) -> np.ndarray:
-    """[first, s_1 X_1, s_2 X_2, ...] for scaled [(s_i, X_i)], written into one array."""
+def _scaled_columns(first: np.ndarray, scaled, rows: int = 4096) -> np.ndarray:
+    """[first, s_1 X_1, s_2 X_2, ...] for scaled [(s_i, X_i)], written into one array, spans
+    of `rows` rows side by side (core.threads: X Bot -> Y Bot's 35K x 219 is 61 MB written)."""
     out = np.empty((len(first), first.shape[1] + sum(X.shape[1] for _, X in scaled)))
-    out[:, :first.shape[1]] = first
-    c = first.shape[1]
-    for w, X in scaled:
-        np.multiply(X, w, out=out[:, c:c + X.shape[1]])
-        c += X.shape[1]
+
+    def part(ab):
+        a, b = ab
+        out[a:b, :first.shape[1]] = first[a:b]
+        c = first.shape[1]
+        for w, X in scaled:
+            np.multiply(X[a:b], w, out=out[a:b, c:c + X.shape[1]])
+            c += X.shape[1]
+
+    each(part, spans(len(first), rows))
     return out
 
 
@@ -345,7 +351,7 @@ def guided_pointmap(mesh_A: Mesh, mesh_B: Mesh, emb_A: np.ndarray, emb_B: np.nda
     P = per_welded(wB.weld, lambda f_, b_: on_faces(g.faces, f_, b_, sw), face, bary)
     # the step spans `smooth_rings` of B's edges (one of A's, when A is the coarser, smoothed
     # more and collapsed more: Soldier -> Michelle 43 % -> 47 % of B's triangles)
-    X = smooth_on(mesh_B, P, smooth_rings * mean_edge(mesh_B), wB, smoothing)
+    X = smooth_on(mesh_B, P, None if smoothing is not None else smooth_rings * mean_edge(mesh_B), wB, smoothing)
     corner = g.faces[face, np.argmax(bary, axis=1)]
     face1, bary1 = per_welded(wB.weld, lambda Xq, c: project_near(g, sw, Xq, walk_to_nearest(g, sw, Xq, c)), X, corner)
     if guard is not None:
