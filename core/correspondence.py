@@ -241,7 +241,7 @@ def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | 
         weights = block_weights(da.basis.eigenvalues, db.basis.eigenvalues)
         guide_pairs = [tuple(int(x) for x in p) for p in match.matches]
         g = correspondence_guides(A, B, guide_pairs, (ia, ib), vertex_mass(da.basis), rig, weights=weights,
-                                  motion_cache=motion_cache)
+                                  motion_cache=motion_cache, welded=(da.basis.operator.welded, db.basis.operator.welded))
         t_guides = time.perf_counter() - t0
     if g is not None:
         from .guided_base import guided_base_map
@@ -257,7 +257,8 @@ def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | 
             g2 = None
             if kept != guide_pairs:
                 g2 = correspondence_guides(A, B, kept, (ia, ib), vertex_mass(match.differences_a.basis), rig,
-                                           weights=weights, motion_cache=motion_cache)
+                                           weights=weights, motion_cache=motion_cache,
+                                           welded=(da.basis.operator.welded, db.basis.operator.welded))
             t_guides += time.perf_counter() - t0
             if g2 is None:
                 break

@@ -106,23 +106,24 @@ def _same_vertices(col: Collection, b0: int, b1: int) -> bool:
     return np.array_equal(w0.weld, w1.weld) and np.array_equal(w0.faces, w1.faces)
 
 
-def cached_motion(col: Collection, shapes, base: int, cache: dict | None) -> np.ndarray:
+def cached_motion(col: Collection, shapes, base: int, cache: dict | None, welded=None) -> np.ndarray:
     """core.motion.motion_descriptor(col, shapes, base), reused from `cache` ({}: filled
     here; None: no reuse) when it holds the descriptor of the same shapes at a base with the
     same vertices (_same_vertices): the same numbers bit for bit, computed once for the
-    dense map's candidate base pairs (core.dense_base)."""
+    dense map's candidate base pairs (core.dense_base). welded: weld_mesh of the base shape
+    when the caller has it (motion_descriptor's)."""
     if cache is None:
-        return motion_descriptor(col, shapes, base)
+        return motion_descriptor(col, shapes, base, welded=welded)
     key = (id(col), tuple(int(s) for s in shapes))
     for b0, d in cache.get(key, []):
         if b0 == base or _same_vertices(col, b0, base):
             return d
-    d = motion_descriptor(col, shapes, base)
+    d = motion_descriptor(col, shapes, base, welded=welded)
     cache.setdefault(key, []).append((base, d))
     return d
 
 
-def _both_motions(A: Collection, B: Collection, use, base_pair, cache: dict | None) -> tuple:
+def _both_motions(A: Collection, B: Collection, use, base_pair, cache: dict | None, welded=(None, None)) -> tuple:
     """((cached_motion, its median) of A, of B) for the pairs `use`: B's in a second thread
     while this one does A's (the quaternion fits' array operations and scipy's sparse products
     release the GIL, so on two free cores the two take about the time of one; the same
@@ -131,28 +132,31 @@ def _both_motions(A: Collection, B: Collection, use, base_pair, cache: dict | No
 
     ia, ib = base_pair
 
-    def one(col, shapes, base):
-        d = cached_motion(col, shapes, base, cache)
+    def one(col, shapes, base, w):
+        d = cached_motion(col, shapes, base, cache, w)
         return d, float(np.median(d))
 
-    return side_by_side(lambda: one(A, [a for a, _ in use], ia), lambda: one(B, [b for _, b in use], ib))
+    return side_by_side(lambda: one(A, [a for a, _ in use], ia, welded[0]),
+                        lambda: one(B, [b for _, b in use], ib, welded[1]))
 
 
 def correspondence_guides(A: Collection, B: Collection, pairs, base_pair, mass_A: np.ndarray,
                           rig=None, motion: bool = True, weights: dict | None = None,
-                          motion_cache: dict | None = None) -> Guides | None:
+                          motion_cache: dict | None = None, welded=(None, None)) -> Guides | None:
     """The guides of the dense map for the matched `pairs` [(a, b)] with base pair
     (ia, ib): the motion block when motion is on, there are at least MIN_MOTION_PAIRS pairs
     and both sides' median patch rotation reaches MIN_MOTION_ANGLE, the rig block when `rig`
     (core.rig.RigFunctions) is given. mass_A (n_A,): area per vertex of A's base shape
     (for the scaling); weights: per block (default BLOCK_WEIGHTS); motion_cache: a dict the
-    motion descriptors are reused from (cached_motion; None: computed). None when there is no block."""
+    motion descriptors are reused from (cached_motion; None: computed); welded: (weld_mesh of
+    A's base shape, of B's) when the caller has them (the bases' operators'). None when there
+    is no block."""
     ia, ib = (int(x) for x in base_pair)
     pairs = [(int(a), int(b)) for a, b in pairs]
     blocks_a, blocks_b, names = [], [], []
     if motion and len(pairs) >= MIN_MOTION_PAIRS:
         use = [pairs[i] for i in frames_used(len(pairs))]
-        (ma, med_a), (mb, med_b) = _both_motions(A, B, use, (ia, ib), motion_cache)
+        (ma, med_a), (mb, med_b) = _both_motions(A, B, use, (ia, ib), motion_cache, welded)
         if min(med_a, med_b) >= MIN_MOTION_ANGLE:
             blocks_a.append(ma)
             blocks_b.append(mb)

@@ -76,16 +76,18 @@ def frames_used(n: int, max_frames: int = MAX_FRAMES) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n - 1, max_frames)).astype(np.int64))
 
 
-def motion_descriptor(col: Collection, shapes, base: int, rings: int = RINGS) -> np.ndarray:
+def motion_descriptor(col: Collection, shapes, base: int, rings: int = RINGS, welded=None) -> np.ndarray:
     """(n_base, P) descriptor of every vertex of col.shapes[base]: for each pair i < j of
     `shapes` (indices into col, in the order of the matched pairs), the angle of the patch
     rotation from shape i to shape j (module docstring); P = len(shapes) (len(shapes) - 1) / 2.
-    Positions of the other shapes are read at the base's vertices through the intra-maps."""
+    Positions of the other shapes are read at the base's vertices through the intra-maps.
+    welded: core.laplacian.weld_mesh(col.shapes[base]) when the caller has it (the base
+    shape's LaplaceOperator.welded)."""
     shapes = [int(s) for s in shapes]
     if len(shapes) < 2:
         raise ShapeCollError(f"{col.name}: a motion descriptor needs at least 2 shapes, got {len(shapes)}")
     mesh = col.shapes[base]
-    w = weld_mesh(mesh)
+    w = weld_mesh(mesh) if welded is None else welded
     n = len(w.vertices)
     rep = np.full(n, -1, np.int64)
     rep[w.weld[::-1]] = np.arange(len(w.weld))[::-1]  # one original vertex per welded vertex
