@@ -117,21 +117,28 @@ def _quality(pos: np.ndarray, f: np.ndarray) -> np.ndarray:
 DEVIATION_WEIGHT = 0.1  # collapse order: edge length x (this + deviation of the removed vertex)
 
 
-def _deviation(pos: np.ndarray, e: np.ndarray, boundary_edge: np.ndarray, bnd_v: np.ndarray) -> np.ndarray:
+def _adjacency(edges: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, n) vertex adjacency of `edges` (E, 2): ones at (a, b) and (b, a)."""
+    return sp.csr_matrix((np.ones(2 * len(edges)), (np.concatenate([edges[:, 0], edges[:, 1]]),
+                                                     np.concatenate([edges[:, 1], edges[:, 0]]))), shape=(n, n))
+
+
+def _deviation(pos: np.ndarray, e: np.ndarray, boundary_edge: np.ndarray, bnd_v: np.ndarray,
+               adj_e: sp.csr_matrix | None = None) -> np.ndarray:
     """(n,) how far each vertex is from the mean of its neighbours (boundary vertices: of its
-    boundary neighbours), over the mean distance to them: 0 where removing it changes nothing."""
+    boundary neighbours), over the mean distance to them: 0 where removing it changes nothing.
+    adj_e: _adjacency(e, n) when the caller has it."""
     n = len(pos)
 
-    def mean_dev(edges):
-        adj = sp.csr_matrix((np.ones(2 * len(edges)), (np.concatenate([edges[:, 0], edges[:, 1]]),
-                                                        np.concatenate([edges[:, 1], edges[:, 0]]))), shape=(n, n))
+    def mean_dev(edges, adj=None):
+        adj = _adjacency(edges, n) if adj is None else adj
         deg = np.maximum(np.asarray(adj.sum(axis=1)).ravel(), 1)
         mean = (adj @ pos) / deg[:, None]
         el = np.linalg.norm(pos[edges[:, 0]] - pos[edges[:, 1]], axis=1)
         dist = (np.bincount(edges[:, 0], el, n) + np.bincount(edges[:, 1], el, n)) / deg
         return np.linalg.norm(pos - mean, axis=1) / np.maximum(dist, 1e-300)
 
-    dev = mean_dev(e)
+    dev = mean_dev(e, adj_e)
     if boundary_edge.any():
         dev[bnd_v] = mean_dev(e[boundary_edge])[bnd_v]
     return dev
@@ -153,9 +160,12 @@ def decimated(vertices: np.ndarray, faces: np.ndarray, n_target: int, max_rounds
     if n_target > len(np.unique(f)):
         raise ValueError(f"decimated: target {n_target} is above the mesh's {len(np.unique(f))} vertices")
     banned: set[int] = set()  # collapses (rem * n + keep) rejected once; not tried again
+    used = np.zeros(n, bool)
     for _ in range(max_rounds):
-        alive = np.unique(f)
-        need = len(alive) - n_target
+        used[:] = False
+        used[f] = True
+        n_alive = int(np.count_nonzero(used))  # len(np.unique(f)), without its sort
+        need = n_alive - n_target
         if need <= 0:
             break
         e, fe = edges_of(f)
@@ -164,13 +174,12 @@ def decimated(vertices: np.ndarray, faces: np.ndarray, n_target: int, max_rounds
         bnd_v[e[cnt == 1].ravel()] = True
         frozen = np.zeros(n, bool)
         frozen[e[cnt > 2].ravel()] = True  # never touch non-manifold edges
-        adj = sp.csr_matrix((np.ones(2 * len(e)), (np.concatenate([e[:, 0], e[:, 1]]),
-                                                    np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n))
+        adj = _adjacency(e, n)
         common = np.asarray(adj[e[:, 0]].multiply(adj[e[:, 1]]).sum(axis=1)).ravel()
         ba, bb = bnd_v[e[:, 0]], bnd_v[e[:, 1]]
         ok = ((cnt == 2) & (common == 2) & ~(ba & bb)) | ((cnt == 1) & (common == 1))
         ok &= ~(frozen[e[:, 0]] | frozen[e[:, 1]])
-        dev = _deviation(pos, e, cnt == 1, bnd_v)
+        dev = _deviation(pos, e, cnt == 1, bnd_v, adj)
         # remove the flatter endpoint, unless only one may move (interior edge, other on boundary)
         first = (dev[e[:, 0]] <= dev[e[:, 1]]) & ~(ba & ~bb) | (bb & ~ba)
         rem = np.where(first, e[:, 0], e[:, 1])
@@ -197,7 +206,7 @@ def decimated(vertices: np.ndarray, faces: np.ndarray, n_target: int, max_rounds
             if len(acc_rem) >= need:
                 break
         if not acc_rem:
-            raise RuntimeError(f"decimated: stuck at {len(alive)} vertices (no valid collapse left)")
+            raise RuntimeError(f"decimated: stuck at {n_alive} vertices (no valid collapse left)")
         acc_rem, acc_keep = np.array(acc_rem), np.array(acc_keep)
         owner = -np.ones(n, np.int64)
         owner[acc_rem] = np.arange(len(acc_rem))
