@@ -355,11 +355,11 @@ def project_facing_groups(vertices: np.ndarray, faces: np.ndarray, points: np.nd
             none_rows.append(rows[a:b][none])
     none = np.zeros(len(pts), bool)
     none[np.concatenate(none_rows)] = True
-    if none.any():  # no facing candidate: the exact closest point among the group's triangles
-        for rows, ids in groups:
-            r = rows[none[rows]]
-            if len(r):
-                tri[r], bb[r], _ = project_to_surface(v, f, pts[r], face_subset=ids)
+    if none.any():  # no facing candidate: the exact closest point among the group's triangles (side by side)
+        todo = [(rows[none[rows]], ids) for rows, ids in groups if none[rows].any()]
+        for (r, _), (t_r, b_r, _) in zip(todo, threads.each(lambda g: project_to_surface(v, f, pts[g[0]],
+                                                                                          face_subset=g[1]), todo)):
+            tri[r], bb[r] = t_r, b_r
     return tri, bb
 
 

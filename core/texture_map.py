@@ -56,6 +56,7 @@ from .content_memo import Memo, digest
 from .errors import MeshError
 from .metrics import COLLAPSE_RATIO
 from .surface_points import project_facing_groups
+from .threads import ahead
 from .triangle_naming import canonical_triangles, neighbour_means
 
 SMOOTHING = 0.01  # smoothing length of the residual, times the target's bounding-box diagonal
@@ -351,13 +352,16 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
     s, R, t = _similarity(X, Pw, w if w.sum() > 0 else m)
     base = s * X @ R.T + t
     diag = float(np.linalg.norm(X.max(0) - X.min(0)))
-    lu = splu((sp.diags(w + 1e-9 * m) + (smoothing * diag) ** 2 * L).tocsc())
-    Q = base + lu.solve(w[:, None] * (Pw - base))
-
+    # the factorisation (SuperLU releases the GIL) beside the mirrored regions' search, which needs no smoothing
+    lu = ahead(lambda: splu((sp.diags(w + 1e-9 * m) + (smoothing * diag) ** 2 * L).tocsc()), name="shapecoll-splu")
     fn = wt.fn
+    ta = 0.5 * np.linalg.norm(fn, axis=1)
+    P_fit, regions = _unmirror(X, Pw, F, _fold_flags(Pw, F, sv, sf, tri[first], ta, s_normals)[1], ta, MIRRORED)
     normal = wt.normal @ R.T
     keys, group = np.unique(allowed, axis=0, return_inverse=True)
     vg = np.asarray(group).ravel()[t_piece]
+    lu = lu.result()
+    Q = base + lu.solve(w[:, None] * (Pw - base))
 
     def project(points, which):  # each group of pieces onto the source triangles it owns, all groups in one pass
         groups = [(np.flatnonzero(vg[which] == gi), np.flatnonzero(keys[gi][tri_piece] & ~hidden))
@@ -365,10 +369,8 @@ def texture_map(source_vertices, source_faces, target_vertices, target_faces, tr
         return project_facing_groups(sv, sf, points[which], normal[which], groups)
 
     out_t, out_b = project(Q, np.arange(n_w))
-    # large mirrored regions turned back (their images become a proper similarity's), each
-    # kept when it folds fewer of its triangles than without
-    ta = 0.5 * np.linalg.norm(fn, axis=1)
-    P_fit, regions = _unmirror(X, Pw, F, _fold_flags(Pw, F, sv, sf, tri[first], ta, s_normals)[1], ta, MIRRORED)
+    # large mirrored regions turned back (their images become a proper similarity's, _unmirror
+    # above), each kept when it folds fewer of its triangles than without
     for fit in regions:
         Q1 = base + lu.solve(w[:, None] * (np.where(np.isin(np.arange(n_w), fit)[:, None], P_fit, Pw) - base))
         t1, b1 = project(Q1, fit)
