@@ -93,6 +93,28 @@ def searches_base(A: Collection, B: Collection, match, max_vertices: int = MAX_V
     return spectral_mismatch(da.basis.eigenvalues, db.basis.eigenvalues) < SPECTRA_AGREE
 
 
+def map_inputs_equal(A: Collection, B: Collection, m0, m1) -> bool:
+    """Whether the dense map (core.correspondence.correspond, base "auto") reads the same from
+    MatchResults m0 and m1: matches (in order), base_pair, the same differences_a / b objects,
+    and the order of pair_distances where it reads them (searches_base, or a base pair that is
+    not a matched pair: candidate_pairs' stable order, correspondence.matched_base's argmin, its
+    first). core.pipeline keeps the map built on the matching before its certificate when this
+    holds for the certified one."""
+    if [tuple(int(x) for x in p) for p in m0.matches] != [tuple(int(x) for x in p) for p in m1.matches]:
+        return False
+    if tuple(int(x) for x in m0.base_pair) != tuple(int(x) for x in m1.base_pair):
+        return False
+    if m0.differences_a is not m1.differences_a or m0.differences_b is not m1.differences_b:
+        return False
+    pairs = [tuple(int(x) for x in p) for p in m0.matches]
+    if tuple(int(x) for x in m0.base_pair) in pairs and not searches_base(A, B, m0):
+        return True  # the distances are not read
+    d0, d1 = np.asarray(m0.pair_distances, float), np.asarray(m1.pair_distances, float)
+    if len(d0) != len(pairs) or len(d1) != len(pairs) or not (np.isfinite(d0).all() and np.isfinite(d1).all()):
+        return len(d0) == len(d1) and np.array_equal(d0, d1, equal_nan=True)  # (argmin and argsort part on NaN)
+    return np.array_equal(np.argsort(d0, kind="stable"), np.argsort(d1, kind="stable"))
+
+
 def rebased(A: Collection, B: Collection, match, pair, settings, cache, progress=None):
     """A shallow copy of `match` with base pair `pair` and its shape differences recomputed
     w.r.t. it (core.shape_difference; progress: its progress callback)."""

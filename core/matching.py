@@ -46,6 +46,7 @@ import numpy as np
 
 from .alignment import MAX_DIMENSION, Alignment, align_embeddings, combine_alignments, result_for  # noqa: F401
 from .collection import Collection
+from .deferred_certificate import DeferredCertificate
 from .errors import CollectionError
 from .extrinsic_difference import extrinsic_differences
 from .joint_procrustes import joint_match
@@ -58,7 +59,7 @@ from .settings import MethodSettings
 from .shape_difference import ShapeDifferences, shape_differences
 from .solver_import import prefetch as prefetch_solver
 from .threads import side_by_side
-from .warm_workers import certificate, idle_count
+from .warm_workers import certificate, certificate_job, idle_count
 
 MAX_BASE_ITERATIONS = 6
 MAX_PROBES = 2  # when re-selection stalls, probes of the next-closest matched pair
@@ -95,6 +96,9 @@ class MatchResult:
     inner_product_weights: dict[str, float] = field(default_factory=dict)
     determined: bool = True
     notes: list[str] = field(default_factory=list)  # one line each (e.g. why determined is False)
+    # match_collections(defer_certificate=True): the certificate still to come (its result() is the
+    # certified MatchResult); None once certified or when there is none to wait for. Not in to_json.
+    deferred: "DeferredCertificate | None" = field(default=None, repr=False, compare=False)
 
     def to_json(self) -> dict:
         """The result.json payload (JSON-serializable)."""
@@ -164,7 +168,8 @@ def initial_base_pair(settings: MethodSettings, n_a: int, n_b: int) -> tuple[int
 def match_collections(A: Collection, B: Collection, settings: MethodSettings | None = None, *,
                       cache: SpectralCache | None = None, progress=None,
                       initial_base: tuple[int, int] | None = None, certify: bool = True,
-                      reselect: bool = True, on_base=None, align=None) -> MatchResult:
+                      reselect: bool = True, on_base=None, align=None,
+                      defer_certificate: bool = False) -> MatchResult:
     """Match the shapes of A (source) and B (target); see the module docstring.
 
     initial_base (a, b): the first base pair; None picks one at random with settings.seed.
@@ -177,6 +182,13 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     progress(stage, fraction) is called during long steps and may raise Cancelled.
     on_base(final base pair (a, b)): called once the base pair is final, before the
     certificate (core.proxy starts the full base shapes' eigenbasis in a worker there).
+    defer_certificate: when the certificate would run in an idle warm worker
+    (core.warm_workers), take that worker but do not wait: the result is the final round's
+    matching before the certificate, with `deferred` (DeferredCertificate) whose start()
+    sends the certificate to the worker and whose result() is the MatchResult this call
+    returns without defer_certificate (core.pipeline builds the dense map meanwhile). Without
+    an idle warm worker, or with nothing to certify, the certificate (if any) runs here as
+    usual and `deferred` is None.
     """
     settings = settings or MethodSettings()
     if settings.inner_product not in INNER_PRODUCTS:
@@ -273,12 +285,47 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     final_base, chosen, als = _best_round(rounds, swap)
     if on_base is not None:
         on_base(final_base)
-    if certify and chosen.P.shape[1] == chosen.Q.shape[1]:
+    if not (certify and chosen.P.shape[1] == chosen.Q.shape[1]):
+        return _result(A, B, settings, kinds, swap, final_base, chosen, als, history, timings,
+                       _built_seconds(cache, stats0), diffs)
+    job = certificate_job(chosen.P, chosen.Q) if defer_certificate else None
+    if job is None:
         t0 = time.perf_counter()
         report(progress, "certificate (PM-SDP)", 0.0)
         _certify(chosen)
         report(progress, "certificate (PM-SDP)", 1.0)
         timings["certificate"] = time.perf_counter() - t0
+        return _result(A, B, settings, kinds, swap, final_base, chosen, als, history, timings,
+                       _built_seconds(cache, stats0), diffs)
+    report(progress, "certificate (PM-SDP)", 0.0)
+    built = _built_seconds(cache, stats0)
+    early = _result(A, B, settings, kinds, swap, final_base, chosen, als, history, timings, built, diffs)
+
+    def finish() -> MatchResult:
+        cert = job.result()
+        t0 = time.perf_counter()
+        _certify(chosen, cert)
+        report(progress, "certificate (PM-SDP)", 1.0)
+        t = {**timings, "certificate": job.seconds + time.perf_counter() - t0}
+        return _result(A, B, settings, kinds, swap, final_base, chosen, als, history, t, built, diffs)
+
+    early.deferred = DeferredCertificate(job, finish)
+    return early
+
+
+def _built_seconds(cache: SpectralCache, stats0: dict) -> dict:
+    """{laplacians, eigenbases}: the cache's seconds spent building them since stats0."""
+    return {"laplacians": cache.stats["laplacian_s"] - stats0["laplacian_s"],
+            "eigenbases": cache.stats["eigenbasis_s"] - stats0["eigenbasis_s"]}
+
+
+def _result(A: Collection, B: Collection, settings: MethodSettings, kinds: list[str], swap: bool,
+            final_base: tuple[int, int], chosen: Alignment, als: dict, history: list, timings: dict,
+            built: dict, diffs) -> MatchResult:
+    """The MatchResult of the kept round (its Alignment `chosen`, certified or not): timings
+    (shape_differences, alignment and, when it ran, certificate) with their total, and
+    `built` (laplacians, eigenbases) beside them."""
+    timings = dict(timings)
     res = chosen.procrustes
     if swap:
         matches = [(int(res.assignment[i]), i) for i in range(len(B))]
@@ -309,8 +356,7 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     da, db = diffs(0, final_base[0]), diffs(1, final_base[1])  # computed in its round already
     timings["total"] = sum(v for k, v in timings.items())
     # the parts of "shape_differences" spent building Laplacians and eigenbases (not in "total")
-    timings["laplacians"] = cache.stats["laplacian_s"] - stats0["laplacian_s"]
-    timings["eigenbases"] = cache.stats["eigenbasis_s"] - stats0["eigenbasis_s"]
+    timings.update(built)
     return MatchResult(
         matches=matches, base_pair=final_base, alignment_error=chosen.error, dimension=chosen.dimension,
         inner_product=chosen.inner_product, inner_product_reason=reason,
@@ -323,13 +369,15 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
     )
 
 
-def _certify(chosen: Alignment) -> None:
-    """Solve the PM-SDP relaxation of the chosen (equal-size) alignment's leading operator:
+def _certify(chosen: Alignment, cert=None) -> None:
+    """Solve the PM-SDP relaxation of the chosen (equal-size) alignment's leading operator
+    (cert: its ProcrustesResult when it was solved already, core.warm_workers.CertificateJob):
     its optimum bounds that operator's objective from below (lower_bound, gap = objective at
     the answer - bound) and its solution seeds the rounding. A single-operator answer is
     replaced when the certified rounding is better; a combined answer is re-searched from
     the certified assignment too and the better combined objective is kept."""
-    cert = certificate(chosen.P, chosen.Q)  # procrustes_match(P, Q, certify=True), in a warm worker if one is idle
+    if cert is None:
+        cert = certificate(chosen.P, chosen.Q)  # procrustes_match(P, Q, certify=True), in a warm worker if one is idle
     if not chosen.weights or max(chosen.weights.values()) >= 1.0:  # one operator
         if cert.objective <= chosen.procrustes.objective + 1e-12:
             chosen.procrustes = cert

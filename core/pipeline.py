@@ -104,7 +104,10 @@ def stage_times(match: MatchResult, corr: CorrespondenceResult, eigenbases_s: fl
     laplacians and eigenbases); alignment / certificate: MatchResult.timings_s; intermap
     (the guides, the inter-map's solve, spectral ICP, ZoomOut), pointmap (+ rhm):
     CorrespondenceResult.timings_s. A missing timer raises KeyError: the names are a
-    contract between the core and the report.
+    contract between the core and the report. When run_pipeline built the dense map beside
+    the certificate (its warm worker: _beside_certificate), certificate is the certificate's
+    own seconds (from its start in the worker to its answer), which overlap intermap and
+    pointmap: then, and only then, the stages are not disjoint.
     """
     m, c = match.timings_s, corr.timings_s
     # laplacians / eigenbases: parts of shape_differences, absent where nothing was built
@@ -138,16 +141,61 @@ def run_pipeline(A: Collection, B: Collection, settings: MethodSettings | None =
     validated first (MethodSettings.validate), and every shape is checked to be large enough
     for the basis (collection.check_basis_size), before any work. on_base_pair((i, j)) is
     called once the dense map's base pair is known, before its map is built when only the
-    matching's pair is tried (what a caller can prepare meanwhile: core.uv_prepare)."""
+    matching's pair is tried (what a caller can prepare meanwhile: core.uv_prepare), and again
+    with the new pair if the dense map is built again on another (below).
+
+    When the matching's certificate runs in a warm worker (core.warm_workers: the batch's), the
+    dense map is built beside it on the matching before the certificate (match_collections'
+    defer_certificate), and kept when the certificate leaves everything the map read as it
+    was (core.dense_base.map_inputs_equal), else built again on the certified matching (a
+    match note says so): the results are those of the map built after the certificate, bit
+    for bit; the certificate's worker no longer competes with the full base shapes'
+    eigenbases but with the dense map."""
     settings, cache = _prepared(settings, cache, A.shapes + B.shapes)
     t0, e0 = time.perf_counter(), _eigenbasis_seconds(cache)
     with captured_warnings() as caught:
-        match = match_with_proxies(A, B, settings, cache=cache, progress=progress)
-        corr = correspond(A, B, match, settings, cache=cache, progress=progress, pairs=pairs, method=method,
-                          rig=rig, base="auto", on_base_pair=on_base_pair)
+        match = match_with_proxies(A, B, settings, cache=cache, progress=progress, defer_certificate=True)
+        kept = []  # the dense map's base pairs given to on_base_pair
+
+        def dense(m):
+            def tell(pair):
+                if on_base_pair is not None and pair not in kept:
+                    on_base_pair(pair)
+                kept.append(pair)
+
+            return correspond(A, B, m, settings, cache=cache, progress=progress, pairs=pairs, method=method,
+                              rig=rig, base="auto", on_base_pair=tell)
+
+        if match.deferred is None:
+            corr = dense(match)
+        else:
+            match, corr = _beside_certificate(A, B, match, dense)
     t = stage_times(match, corr, _eigenbasis_seconds(cache) - e0)
     t["total"] = time.perf_counter() - t0
     return PipelineResult("collection", match, corr, t, None, caught)
+
+
+def _beside_certificate(A: Collection, B: Collection, early: MatchResult, dense) -> tuple:
+    """(certified MatchResult, its dense map): dense(early), the map of the matching before its
+    certificate, built while the certificate runs in its warm worker (early.deferred), kept
+    when the certificate left everything the map read unchanged (core.dense_base.map_inputs_equal),
+    else dense(certified) again. The same results bit for bit as dense(certified) alone; a
+    cancel (progress) or a failure stops the certificate's worker; a failing certificate
+    raises as it does without the dense map beside it."""
+    from .dense_base import map_inputs_equal
+
+    try:
+        early.deferred.start()
+        corr = dense(early)
+        match = early.deferred.result()
+    except BaseException:
+        early.deferred.cancel()
+        raise
+    if not map_inputs_equal(A, B, early, match):  # the certificate changed what the map read: build it again
+        corr = dense(match)
+        match.notes = list(match.notes) + ["certificate (PM-SDP): it changed the matching the dense map was "
+                                           "being built on beside it; the map was built again on the certified one"]
+    return match, corr
 
 
 def run_two_shape(mesh_A: Mesh, mesh_B: Mesh, settings: MethodSettings | None = None, *,

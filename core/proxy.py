@@ -19,7 +19,10 @@ first shape has more than PROXY_ABOVE welded vertices, `match_with_proxies`
 
 Once the base pair is final (match_collections' on_base), B's full base eigenbasis is built in
 a worker process (core.operator_pool.BasisPrefetch) and, when a warm worker will certify
-(core.warm_workers), A's on a thread here meanwhile (operator_pool.BasisThread).
+(core.warm_workers), A's on a thread here meanwhile (operator_pool.BasisThread). With
+defer_certificate (match_collections' kwarg) the result is the matching before its certificate
+with `deferred`, whose result() is this function's certified result (the same lifted
+differences, timings and notes).
 
 Collections whose shapes do not share the first shape's faces, or that are small, are
 matched as they are. MatchResult.timings_s: shape_differences includes the decimation and
@@ -167,37 +170,54 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
         if kwargs.get("on_base") is not None:
             kwargs["on_base"](pair)
 
+    m = None
     try:
         m = match_collections(pa.collection if pa else A, pb.collection if pb else B, settings, cache=cache,
                               progress=progress, **{**kwargs, "on_base": on_base})
         stats0 = dict(cache.stats)
         t0 = time.perf_counter()
-        out = copy.copy(m)
         for b in own:
             b.into(cache)
-        if lift and pa is not None:
-            out.differences_a = lifted_differences(A, pa, m.differences_a, cache)
-    except BaseException:  # a failure or a cancel (progress) stops the worker too
+        diff_a = lifted_differences(A, pa, m.differences_a, cache) if lift and pa is not None else m.differences_a
+    except BaseException:  # a failure or a cancel (progress) stops the workers too
         for p in prefetch:
             if p is not None:
                 p.cancel()
+        if m is not None and m.deferred is not None:
+            m.deferred.cancel()
         raise
-    for p in prefetch:
-        if p is not None:
-            p.into(cache)
-    if lift and pb is not None:
-        out.differences_b = lifted_differences(B, pb, m.differences_b, cache)
+    try:
+        for p in prefetch:
+            if p is not None:
+                p.into(cache)
+        diff_b = lifted_differences(B, pb, m.differences_b, cache) if lift and pb is not None else m.differences_b
+    except BaseException:
+        if m.deferred is not None:
+            m.deferred.cancel()
+        raise
     t_lift = time.perf_counter() - t0
-    t = dict(m.timings_s)
-    t["shape_differences"] += t_proxy + t_lift
-    t["total"] += t_proxy + t_lift
-    t["laplacians"] = t.get("laplacians", 0.0) + cache.stats["laplacian_s"] - stats0["laplacian_s"]
-    t["eigenbases"] = t.get("eigenbases", 0.0) + cache.stats["eigenbasis_s"] - stats0["eigenbasis_s"]
-    t["proxy"] = t_proxy
-    out.timings_s = t
+    built = {"laplacians": cache.stats["laplacian_s"] - stats0["laplacian_s"],
+             "eigenbases": cache.stats["eigenbasis_s"] - stats0["eigenbasis_s"]}
     sizes = ", ".join(f"{col.name} {col.shapes[0].n_vertices} -> {p.collection.shapes[0].n_vertices}"
                       for col, p in ((A, pa), (B, pb)) if p is not None)
-    out.notes = list(m.notes) + [f"matched on decimated proxies ({sizes} vertices, core.proxy); "
-                                 + ("the dense map is built on the full meshes" if lift else
-                                    "shape differences on the proxies")]
+    note = (f"matched on decimated proxies ({sizes} vertices, core.proxy); "
+            + ("the dense map is built on the full meshes" if lift else "shape differences on the proxies"))
+
+    def on_full(mm):
+        """The proxies' MatchResult mm with the lifted differences, the proxy's seconds and note."""
+        out = copy.copy(mm)
+        out.differences_a, out.differences_b, out.deferred = diff_a, diff_b, None
+        t = dict(mm.timings_s)
+        t["shape_differences"] += t_proxy + t_lift
+        t["total"] += t_proxy + t_lift
+        t["laplacians"] = t.get("laplacians", 0.0) + built["laplacians"]
+        t["eigenbases"] = t.get("eigenbases", 0.0) + built["eigenbases"]
+        t["proxy"] = t_proxy
+        out.timings_s = t
+        out.notes = list(mm.notes) + [note]
+        return out
+
+    out = on_full(m)
+    if m.deferred is not None:  # the certificate to come (match_collections' defer_certificate)
+        out.deferred = m.deferred.then(on_full)
     return out

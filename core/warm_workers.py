@@ -266,25 +266,104 @@ def stop(wait: bool = True) -> None:
         w.close(wait)
 
 
+def release(worker: WarmWorker) -> None:
+    """Give a worker taken with `take` and given no job back to the idle ones."""
+    if worker.alive():
+        with _lock:
+            _idle.append(worker)
+
+
+class CertificateJob:
+    """procrustes_match(P, Q, certify=True) in a warm worker taken for it (`certificate_job`):
+    `start()` sends it the job (at most once), `result()` starts it if need be and waits for its
+    ProcrustesResult (the same bit for bit; computed here, as `certificate` does, when the
+    worker fails), `cancel()` ends the worker (or gives it back when it was not started).
+    A thread waits for the answer, so `seconds` (from start to the answer; with the run here
+    added when the worker failed) is the certificate's own time whatever this process does
+    meanwhile (core.matching's deferred certificate)."""
+
+    def __init__(self, worker: WarmWorker, P: np.ndarray, Q: np.ndarray):
+        self._worker, self.P, self.Q = worker, np.asarray(P, float), np.asarray(Q, float)
+        self._job = self._thread = self._tmp = None
+        self._code, self._t0, self.seconds = None, 0.0, None
+
+    def start(self) -> "CertificateJob":
+        import time
+
+        if self._job is not None or self._worker is None:
+            return self
+        self._tmp = tempfile.TemporaryDirectory(prefix="shapecoll_cert_")
+        inputs, self._out = str(Path(self._tmp.name) / "pq.npz"), str(Path(self._tmp.name) / "cert.npz")
+        np.savez(inputs, P=self.P, Q=self.Q)
+        self._t0 = time.perf_counter()
+        self._job = self._worker.submit({"do": "certify", "inputs": inputs, "outputs": self._out})
+        self._thread = threading.Thread(target=self._wait, name="shapecoll-certificate", daemon=True)
+        self._thread.start()
+        return self
+
+    def _wait(self) -> None:
+        import time
+
+        try:
+            self._code = self._job.wait()
+        except BaseException:
+            self._code = 1
+        self.seconds = time.perf_counter() - self._t0
+
+    def result(self):
+        import time
+
+        from .procrustes import ProcrustesResult, procrustes_match
+
+        self.start()
+        try:
+            while self._thread.is_alive():  # a join that a KeyboardInterrupt can stop
+                self._thread.join(0.5)
+            if self._code == 0 and os.path.isfile(self._out):
+                with np.load(self._out) as z:
+                    meta = json.loads(str(z["meta"]))
+                    return ProcrustesResult(z["assignment"], z["X"], z["R"], pair_distances=z["pair_distances"],
+                                            **meta)
+            t0 = time.perf_counter()
+            res = procrustes_match(self.P, self.Q, certify=True)
+            self.seconds += time.perf_counter() - t0
+            return res
+        except BaseException:
+            self.cancel()
+            raise
+        finally:
+            self._cleanup()
+
+    def cancel(self) -> None:
+        if self._job is None:
+            if self._worker is not None:
+                release(self._worker)
+                self._worker = None
+            return
+        self._job.kill()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        self._cleanup()
+
+    def _cleanup(self) -> None:
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+
+def certificate_job(P: np.ndarray, Q: np.ndarray) -> CertificateJob | None:
+    """A CertificateJob of P, Q in an idle worker that imported cvxpy, not started yet; None
+    when there is none."""
+    w = take(solver=True)
+    return None if w is None else CertificateJob(w, P, Q)
+
+
 def certificate(P: np.ndarray, Q: np.ndarray):
     """procrustes_match(P, Q, certify=True) in an idle worker that imported cvxpy (module
     docstring; the same ProcrustesResult bit for bit), here when there is none or it fails."""
-    from .procrustes import ProcrustesResult, procrustes_match
+    from .procrustes import procrustes_match
 
-    w = take(solver=True)
-    if w is None:
+    job = certificate_job(P, Q)
+    if job is None:
         return procrustes_match(P, Q, certify=True)
-    with tempfile.TemporaryDirectory(prefix="shapecoll_cert_") as tmp:
-        inputs, out = str(Path(tmp) / "pq.npz"), str(Path(tmp) / "cert.npz")
-        np.savez(inputs, P=np.asarray(P, float), Q=np.asarray(Q, float))
-        job = w.submit({"do": "certify", "inputs": inputs, "outputs": out})
-        try:
-            code = job.wait()
-        except BaseException:
-            job.kill()
-            raise
-        if code != 0 or not os.path.isfile(out):
-            return procrustes_match(P, Q, certify=True)
-        with np.load(out) as z:
-            meta = json.loads(str(z["meta"]))
-            return ProcrustesResult(z["assignment"], z["X"], z["R"], pair_distances=z["pair_distances"], **meta)
+    return job.result()

@@ -162,3 +162,22 @@ def test_operators_a_warm_worker_claimed_and_did_not_write_are_built_here(warm, 
     ops = operator_pool.build_operators(ms, "point_cloud", workers=2)
     assert all(same_operator(a, operator_pool.laplace_operator(m, kind="point_cloud")) for a, m in zip(ops, ms))
     assert warm.idle_count() == 0  # the dead worker is dropped
+
+
+def test_a_certificate_job_runs_later_and_can_be_cancelled(warm):
+    """certificate_job: the worker taken but given nothing until start(); result() is
+    procrustes_match's bit for bit with its seconds; cancel() before start gives the worker
+    back, after start ends it."""
+    P, Q = embedding_pair(5)
+    assert warm.start(n=0, solver=True) == 1
+    job = warm.certificate_job(P, Q)
+    assert job is not None and warm.idle_count(solver=True) == 0 and warm.certificate_job(P, Q) is None
+    job.cancel()  # not started: back among the idle ones
+    assert warm.idle_count(solver=True) == 1
+    job = warm.certificate_job(P, Q).start()
+    assert same_result(job.result(), procrustes_match(P, Q, certify=True)) and job.seconds > 0
+    assert warm.idle_count(solver=True) == 1
+    job = warm.certificate_job(P, Q).start()
+    worker = job._worker
+    job.cancel()
+    assert worker.proc.poll() is not None and warm.idle_count(solver=True) == 0
