@@ -289,6 +289,10 @@ class BasisPrefetch:
             return None
         return cls(mesh, k, proc, folder, tmp)
 
+    def done(self) -> bool:
+        """Whether the worker has ended (into() would not wait)."""
+        return self.proc.poll() is not None
+
     def cancel(self) -> None:
         """Stop the worker and drop its files (the caller failed or was cancelled meanwhile)."""
         if self.proc.poll() is None:
@@ -346,6 +350,10 @@ class BasisThread:
             self.result = (op, spectral_basis(op, self.k))
         except Exception:
             self.result = None
+
+    def done(self) -> bool:
+        """Whether the thread has ended (into() would not wait)."""
+        return not self._thread.is_alive()
 
     def into(self, cache) -> bool:
         """Wait for the thread (the wait counted in cache.stats["eigenbasis_s"], as BasisPrefetch's)

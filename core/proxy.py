@@ -22,7 +22,8 @@ a worker process (core.operator_pool.BasisPrefetch) and, when a warm worker will
 (core.warm_workers), A's on a thread here meanwhile (operator_pool.BasisThread). With
 defer_certificate (match_collections' kwarg) the result is the matching before its certificate
 with `deferred`, whose result() is this function's certified result (the same lifted
-differences, timings and notes).
+differences, timings and notes), started in its worker here as soon as one of the two full
+eigenbases is in (the certificate then takes the core it leaves, not one of theirs).
 
 Collections whose shapes do not share the first shape's faces, or that are small, are
 matched as they are. MatchResult.timings_s: shape_differences includes the decimation and
@@ -176,6 +177,10 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
                               progress=progress, **{**kwargs, "on_base": on_base})
         stats0 = dict(cache.stats)
         t0 = time.perf_counter()
+        if m.deferred is not None and own and prefetch and prefetch[0] is not None:
+            while not (own[0].done() or prefetch[0].done()):  # a core is free once one of them is in
+                time.sleep(0.005)
+            m.deferred.start()  # the certificate on it (core.pipeline builds the dense map meanwhile)
         for b in own:
             b.into(cache)
         diff_a = lifted_differences(A, pa, m.differences_a, cache) if lift and pa is not None else m.differences_a
