@@ -351,8 +351,10 @@ class BasisThread:
         except Exception:
             self.result = None
 
-    def done(self) -> bool:
-        """Whether the thread has ended (into() would not wait)."""
+    def done(self, timeout: float = 0.0) -> bool:
+        """Whether the thread has ended (into() would not wait), waiting at most timeout s for it."""
+        if timeout > 0:
+            self._thread.join(timeout)
         return not self._thread.is_alive()
 
     def into(self, cache) -> bool:

@@ -178,8 +178,8 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
         stats0 = dict(cache.stats)
         t0 = time.perf_counter()
         if m.deferred is not None and own and prefetch and prefetch[0] is not None:
-            while not (own[0].done() or prefetch[0].done()):  # a core is free once one of them is in
-                time.sleep(0.005)
+            while not (prefetch[0].done() or own[0].done(0.01)):  # a core is free once one of them is in
+                pass
             m.deferred.start()  # the certificate on it (core.pipeline builds the dense map meanwhile)
         for b in own:
             b.into(cache)
