@@ -22,6 +22,9 @@ triangles. The route taken here:
    Couplings inside a piece come from its triangles, so self-contact adds none.
    Contact between two different pieces is still coupled (X Bot's hand pieces on its body
    at frame 260: the robots' conformal differences keep norms of 20-1300 either way).
+   "pieces_knn" (and "auto_knn": "mesh" for one piece, "pieces_knn" for several) takes the
+   couplings between pieces from a k-nearest-neighbour graph instead (`knn_bridges`): the
+   matching proxies' operators (core.proxy), 10x cheaper than the point-cloud Laplacian.
 Everything is computed on welded vertices; `weld` maps every original vertex to its
 welded vertex, so results come back per original vertex by fancy indexing.
 """
@@ -38,7 +41,9 @@ from .errors import MeshError
 from .mesh import Mesh
 
 WELD_TOLERANCE = 1e-6  # relative to the bounding-box diagonal
-KINDS = ("auto", "mesh", "pieces", "point_cloud")
+KINDS = ("auto", "mesh", "pieces", "point_cloud", "auto_knn", "pieces_knn")
+# knn_bridges: neighbours per vertex and the weight a * exp(-b * d / h) of a coupling
+BRIDGE_NEIGHBORS, BRIDGE_A, BRIDGE_B = 12, 4.2, 2.8
 
 
 @dataclass
@@ -102,7 +107,7 @@ class LaplaceOperator:
     stiffness: (nw, nw) sparse symmetric PSD (the W of METHOD.md), mass: (nw,) lumped
     areas summing to 1 (the diagonal of S), weld: (n,) original -> welded vertex,
     n_components: connected pieces of the operator's graph (its zero eigenvalues: the
-    welded mesh's pieces for "mesh"), kind: "mesh", "pieces" or "point_cloud", scale:
+    welded mesh's pieces for "mesh"), kind: "mesh", "pieces", "pieces_knn" or "point_cloud", scale:
     factor applied to coordinates.
     """
 
@@ -134,30 +139,67 @@ def connected_pieces(faces: np.ndarray, n: int) -> int:
     return piece_labels(faces, n)[0]
 
 
-def pieces_laplacian(verts: np.ndarray, faces: np.ndarray, n_neighbors: int = 30) -> tuple[sp.csr_matrix, np.ndarray]:
+def knn_bridges(verts: np.ndarray, piece: np.ndarray, k: int = BRIDGE_NEIGHBORS) -> sp.csr_matrix:
+    """(n, n) symmetric couplings >= 0 between vertices of different pieces (piece (n,) labels):
+    every pair (i, j) of different pieces with j among the k nearest neighbours of i or i
+    among j's, weight BRIDGE_A * exp(-BRIDGE_B * d_ij / sqrt(h_i h_j)), h_i the distance from
+    i to its 6th nearest neighbour (the local spacing; the weight is scale-free, as cotan
+    weights are). Fitted to the cross-piece couplings of robust_laplacian's point-cloud
+    Laplacian (n_neighbors 30) on X Bot / Y Bot's 4000-vertex proxies: there 97 % of their
+    weight lies within d / h < 1.5 and 96 % between 12-nearest neighbours; the mean weight
+    falls from 4.1 at d / h ~ 0.1 to 0.21 at 1.1 and 0.08 at 1.6 (a * exp(-b d / h)), and a
+    is set so the total weight matches (the k-NN graph also couples pairs a nearer point
+    shadows, which the point cloud's local Delaunay triangles leave out)."""
+    n = len(verts)
+    k = int(min(k, n - 1))
+    kk = int(min(max(k, 6) + 1, n))
+    d, j = cKDTree(verts).query(verts, kk)
+    h = d[:, min(6, kk - 1)]
+    good = h > 0
+    h = np.where(good, h, np.median(h[good]) if good.any() else 1.0)
+    i = np.repeat(np.arange(n), k)
+    jj, dd = j[:, 1:k + 1].ravel(), d[:, 1:k + 1].ravel()
+    keep = piece[i] != piece[jj]
+    lo, hi, dd = np.minimum(i, jj)[keep], np.maximum(i, jj)[keep], dd[keep]
+    first = np.unique(lo * n + hi, return_index=True)[1]  # a pair found from both ends counts once
+    lo, hi, dd = lo[first], hi[first], dd[first]
+    w = BRIDGE_A * np.exp(-BRIDGE_B * dd / np.sqrt(h[lo] * h[hi]))
+    B = sp.coo_matrix((w, (lo, hi)), shape=(n, n)).tocsr()
+    return B + B.T
+
+
+def pieces_laplacian(verts: np.ndarray, faces: np.ndarray, n_neighbors: int = 30,
+                     bridges: str = "point_cloud") -> tuple[sp.csr_matrix, np.ndarray]:
     """(stiffness (n, n), mass (n,)) of a mesh in several pieces: the intrinsic-Delaunay
-    mesh Laplacian of every piece, plus the positive couplings of the point-cloud Laplacian
-    (n_neighbors) between vertices of different pieces, added as a graph Laplacian (so the
-    sum stays symmetric PSD with the constants as kernel). mass: the mesh's lumped areas.
+    mesh Laplacian of every piece, plus couplings between vertices of different pieces,
+    added as a graph Laplacian (so the sum stays symmetric PSD with the constants as
+    kernel). bridges "point_cloud": the positive couplings of the point-cloud Laplacian
+    (n_neighbors); "knn": knn_bridges. mass: the mesh's lumped areas.
     A coupling between two vertices of one piece is dropped: that piece's triangles say how
     they are connected, and a point-cloud patch across a self-contact would short-cut it."""
     import robust_laplacian
 
     n = len(verts)
     Lm, Mm = robust_laplacian.mesh_laplacian(verts, faces)
-    Lp, _ = robust_laplacian.point_cloud_laplacian(verts, n_neighbors=n_neighbors)
     _, piece = piece_labels(faces, n)
-    P = sp.triu(Lp, 1).tocoo()
-    bridge = (piece[P.row] != piece[P.col]) & (P.data < 0)
-    B = sp.coo_matrix((-P.data[bridge], (P.row[bridge], P.col[bridge])), shape=(n, n)).tocsr()
-    B = B + B.T
+    if bridges == "knn":
+        B = knn_bridges(verts, piece)
+    elif bridges == "point_cloud":
+        Lp, _ = robust_laplacian.point_cloud_laplacian(verts, n_neighbors=n_neighbors)
+        P = sp.triu(Lp, 1).tocoo()
+        bridge = (piece[P.row] != piece[P.col]) & (P.data < 0)
+        B = sp.coo_matrix((-P.data[bridge], (P.row[bridge], P.col[bridge])), shape=(n, n)).tocsr()
+        B = B + B.T
+    else:
+        raise ValueError(f"bridges must be 'point_cloud' or 'knn', not {bridges!r}")
     L = sp.csr_matrix(Lm) + sp.diags(np.asarray(B.sum(axis=1)).ravel()) - B
     return sp.csr_matrix(L), np.asarray(Mm.diagonal(), float)
 
 
 def laplace_operator(mesh: Mesh, kind: str = "auto", n_neighbors: int = 30) -> LaplaceOperator:
     """Robust Laplacian of `mesh` (see module docstring). kind: "auto" (mesh for one piece,
-    pieces for several), "mesh", "pieces" or "point_cloud"."""
+    pieces for several), "auto_knn" (mesh for one piece, pieces_knn for several), "mesh",
+    "pieces", "pieces_knn" or "point_cloud"."""
     import robust_laplacian
 
     if kind not in KINDS:
@@ -170,7 +212,8 @@ def laplace_operator(mesh: Mesh, kind: str = "auto", n_neighbors: int = 30) -> L
         raise MeshError(f"{mesh.name}: the mesh has zero total area")
     scale = 1.0 / np.sqrt(area)
     verts = (w.vertices - w.vertices.mean(0)) * scale
-    chosen = ("pieces" if n_comp > 1 else "mesh") if kind == "auto" else kind
+    several = {"auto": "pieces", "auto_knn": "pieces_knn"}
+    chosen = (several[kind] if n_comp > 1 else "mesh") if kind in several else kind
     if chosen == "mesh":
         L, M = robust_laplacian.mesh_laplacian(verts, w.faces)
         mass = np.asarray(M.diagonal(), float)
@@ -180,7 +223,8 @@ def laplace_operator(mesh: Mesh, kind: str = "auto", n_neighbors: int = 30) -> L
             L, M = robust_laplacian.point_cloud_laplacian(verts, n_neighbors=n_neighbors)
             mass = np.asarray(M.diagonal(), float)
         else:
-            L, mass = pieces_laplacian(verts, w.faces, n_neighbors)
+            L, mass = pieces_laplacian(verts, w.faces, n_neighbors,
+                                       "knn" if chosen == "pieces_knn" else "point_cloud")
         # the connectivity: the kNN graph (point cloud), the pieces joined by couplings (pieces)
         n_zero = int(csgraph.connected_components(L, directed=False)[0])
     if not np.isfinite(mass).all() or (mass <= 0).any():

@@ -25,6 +25,12 @@ with `deferred`, whose result() is this function's certified result (the same li
 differences, timings and notes), started in its worker here as soon as one of the two full
 eigenbases is in (the certificate then takes the core it leaves, not one of theirs).
 
+When both collections are matched on proxies, the proxies' operators couple their pieces by
+a k-nearest-neighbour graph (core.laplacian kind "auto_knn", PROXY_KINDS) instead of the
+point-cloud Laplacian: X Bot / Y Bot's 24 proxies, 0.170 -> 0.038 s of CPU each; the same matches,
+base pair and dense map (the full meshes keep the cache's kind). Their operators and
+eigenbases live in the cache's sibling of that kind (SpectralCache.sibling).
+
 Collections whose shapes do not share the first shape's faces, or that are small, are
 matched as they are. MatchResult.timings_s: shape_differences includes the decimation and
 the lift (with their Laplacians / eigenbases in laplacians / eigenbases; "proxy": the
@@ -54,6 +60,7 @@ PROXY_VERTICES = 4000  # welded vertices of a matching proxy (6000 before: X Bot
 # without the rig, bit-identical at 4000, 12/12, the same base pair; 3000 moved the base pair)
 PROXY_ABOVE = 20000  # proxies for collections whose first shape has more welded vertices (Michelle, 16K:
 # proxies lost 0.06 bone agreement on Soldier -> Michelle, 6/12 matched either way; X / Y Bot: 25K / 28K)
+PROXY_KINDS = {"auto": "auto_knn", "pieces": "pieces_knn"}  # the proxies' laplacian kind for the cache's
 
 
 @dataclass
@@ -172,8 +179,10 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
             kwargs["on_base"](pair)
 
     m = None
+    # one collection matched as it is keeps the cache's kind for both (its operators are the dense map's)
+    pcache = cache.sibling(PROXY_KINDS.get(cache.kind, cache.kind)) if pa is not None and pb is not None else cache
     try:
-        m = match_collections(pa.collection if pa else A, pb.collection if pb else B, settings, cache=cache,
+        m = match_collections(pa.collection if pa else A, pb.collection if pb else B, settings, cache=pcache,
                               progress=progress, **{**kwargs, "on_base": on_base})
         stats0 = dict(cache.stats)
         t0 = time.perf_counter()

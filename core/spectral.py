@@ -120,6 +120,18 @@ class SpectralCache:
         self._stats_lock = threading.Lock()  # the matching builds A's and B's side by side (count)
         # shape differences by (collection key, base, k1, k2), filled by core.matching
         self.differences: dict = {}
+        self._siblings: dict[str, SpectralCache] = {}  # caches of other kinds (sibling)
+
+    def sibling(self, kind: str) -> "SpectralCache":
+        """The cache of operators of another laplacian `kind` (same directory: its files are
+        named by kind), kept on this one and made on first use, so a cache kept across runs
+        keeps it too (core.proxy matches the proxies with "auto_knn"); self for its own kind."""
+        if kind == self.kind:
+            return self
+        with self._stats_lock:
+            if kind not in self._siblings:
+                self._siblings[kind] = SpectralCache(kind, self.directory)
+            return self._siblings[kind]
 
     def count(self, name: str, value) -> None:
         """stats[name] += value, safe from several threads (core.threads.side_by_side builds A's

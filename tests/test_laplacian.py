@@ -89,6 +89,35 @@ def test_pieces_operator_couples_touching_pieces_only_across_pieces():
     assert b.eigenvalues[0] < 1e-8 < b.eigenvalues[1]
 
 
+def test_knn_bridges_couple_touching_pieces_like_the_point_cloud():
+    """kind "pieces_knn" ("auto_knn" for several pieces): the same mesh Laplacian per piece,
+    the couplings between the pieces from knn_bridges; on two overlapping spheres they join
+    only the two pieces, are positive, keep the constants in the kernel, and carry about the
+    point-cloud bridges' total weight. One piece: "auto_knn" is the plain mesh operator."""
+    from core.laplacian import knn_bridges
+
+    v, f = icosphere(3)
+    two = Mesh(np.concatenate([v, v + [1.8, 0, 0]]), np.concatenate([f, f + len(v)]), name="touching")
+    opm, opp = laplace_operator(two, kind="mesh"), laplace_operator(two, kind="pieces")
+    opk = laplace_operator(two, kind="auto_knn")
+    assert opk.kind == "pieces_knn" and opk.n_components == 1
+    assert np.array_equal(opk.mass, opp.mass)
+    extra = (opk.stiffness - opm.stiffness).tocoo()
+    off = (extra.row != extra.col) & (np.abs(extra.data) > 1e-12)
+    assert off.sum() > 0
+    assert np.all((extra.row[off] < len(v)) != (extra.col[off] < len(v)))  # across the pieces
+    assert np.all(extra.data[off] < 0)
+    assert np.allclose(opk.stiffness @ np.ones(2 * len(v)), 0, atol=1e-9)
+    w_pc = -(opp.stiffness - opm.stiffness).tocoo().data.clip(max=0).sum()
+    w_knn = -extra.data[off].sum()
+    assert 0.5 < w_knn / w_pc < 2.0, (w_knn, w_pc)
+    piece = np.repeat([0, 1], len(v))
+    B = knn_bridges(two.vertices, piece)
+    assert abs(B - B.T).max() == 0 and B.diagonal().max() == 0
+    one = laplace_operator(Mesh(v, f), kind="auto_knn")
+    assert one.kind == "mesh" and abs(one.stiffness - laplace_operator(Mesh(v, f)).stiffness).max() == 0
+
+
 def test_cache_slices_larger_basis():
     v, f = icosphere(2)
     m = Mesh(v, f, name="s")
@@ -151,3 +180,31 @@ def test_mixamo_multi_piece_body_point_cloud_operator():
     k = np.arange(20, 36)
     ratio = b.eigenvalues[k] / (4 * np.pi * k)
     assert np.all((ratio > 0.4) & (ratio < 1.5)), ratio
+
+
+def test_mixamo_knn_bridges_carry_the_point_cloud_couplings():
+    """X Bot's Beta_Surface (48 pieces): the "pieces_knn" operator (the matching proxies',
+    core.proxy) joins the pieces as "pieces" does but for one weakly held piece: the total weight between
+    the pieces within 20 % and the weight between every two pieces correlated (measured on
+    it: ratio 1.02, correlation 0.99)."""
+    import scipy.sparse as sp
+
+    from core.laplacian import piece_labels
+
+    path = require_data("mixamo_xbot_ybot", "Xbot.glb")
+    from glb import read_glb_mesh
+
+    v, f = read_glb_mesh(path, "Beta_Surface")
+    m = Mesh(v, f, name="Xbot Beta_Surface")
+    opm, opp, opk = (laplace_operator(m, kind=k) for k in ("mesh", "pieces", "pieces_knn"))
+    # a 523-vertex piece (alone without Alpha_Joints) hangs on 16 point-cloud couplings of total
+    # weight 1.2 (its own: 2063), reached by 30-NN patches and by no 12-NN pair: one more component
+    assert opp.n_components == 2 and opk.n_components == 3
+    n = opm.n_welded
+    _, piece = piece_labels(opm.welded.faces, n)
+    Q = sp.coo_matrix((np.ones(n), (np.arange(n), piece)), shape=(n, piece.max() + 1)).tocsr()
+    Cp, Ck = ((Q.T @ (opm.stiffness - op.stiffness) @ Q).toarray() for op in (opp, opk))  # between pieces
+    np.fill_diagonal(Cp, 0)
+    np.fill_diagonal(Ck, 0)
+    assert 0.8 < Ck.sum() / Cp.sum() < 1.2, (Ck.sum(), Cp.sum())
+    assert np.corrcoef(Cp.ravel(), Ck.ravel())[0, 1] > 0.95
