@@ -102,7 +102,7 @@ def bone_warped_map(A, B, pairs, base_pair, triangles: np.ndarray, barycentric: 
     welded_B: core.laplacian.weld_mesh of B's, when the caller has them."""
     rounds = WARP_ROUNDS if rounds is None else rounds
     pull = RIG_PULL if pull is None else pull
-    from .guided_map import SurfaceGraph, per_welded, project_near, walk_to_nearest
+    from .guided_map import SurfaceGraph, on_faces, per_welded, project_near, walk_to_nearest
     from .laplacian import weld_mesh
     from .pose_alignment import aligned_stack
 
@@ -120,7 +120,7 @@ def bone_warped_map(A, B, pairs, base_pair, triangles: np.ndarray, barycentric: 
     weld_of = g.weld
     for _ in range(rounds):
         stack_B = aligned_stack(A, B, pairs, (ia, ib), np.arange(len(tri)), (tri, bary), mass_B)
-        images = np.einsum("nk,nkd->nd", bary, stack_A[mA.faces[tri]])
+        images = on_faces(mA.faces, tri, bary, stack_A)  # one einsum's numbers, in chunks side by side
         X = np.concatenate([bone_affine_points(stack_B, images, dominant, mass_B), scale * rig_B], axis=1)
         start = weld_of[mA.faces[tri, np.argmax(bary, axis=1)]]
         face, bary = per_welded(weld_B, lambda Xq, s: project_near(g, space_A, Xq, walk_to_nearest(g, space_A, Xq, s)),

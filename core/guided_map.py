@@ -258,8 +258,18 @@ def per_welded(weld: np.ndarray, fn, *rows):
     copy = np.flatnonzero(same != np.arange(len(weld)))  # the rows that are not their welded vertex's first
     if len(rep) == len(weld) or not all(np.array_equal(a[same[copy]], a[copy]) for a in rows):
         return fn(*rows)
-    out = fn(*[a[rep] for a in rows])
+    out = fn(*[_rows(a, rep) for a in rows])
     return tuple(o[weld] for o in out) if isinstance(out, tuple) else out[weld]
+
+
+def _rows(a: np.ndarray, index: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    """a[index] (rows), gathered in spans of `chunk` rows side by side (core.threads) when a
+    is wide (the joint embeddings: 27850 x 219 rows of Y Bot's), else at once."""
+    if a.ndim != 2 or a.shape[1] < 16:
+        return a[index]
+    out = np.empty((len(index), a.shape[1]), a.dtype)
+    each(lambda ab: np.take(a, index[ab[0]:ab[1]], axis=0, out=out[ab[0]:ab[1]]), spans(len(index), chunk))
+    return out
 
 
 def nearest_start(g: SurfaceGraph, emb_w: np.ndarray, X: np.ndarray, seed: int = 0) -> np.ndarray:
