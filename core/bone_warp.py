@@ -90,7 +90,8 @@ def bone_affine_points(stack_B: np.ndarray, images: np.ndarray, dominant_B: np.n
 
 def bone_warped_map(A, B, pairs, base_pair, triangles: np.ndarray, barycentric: np.ndarray, stack_A: np.ndarray,
                     mass_B: np.ndarray, rig_A: np.ndarray, rig_B: np.ndarray, rounds: int | None = None,
-                    pull: float | None = None, graph=None, welded_B=None) -> tuple[np.ndarray, np.ndarray]:
+                    pull: float | None = None, graph=None, welded_B=None, area_A: float | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """(triangles (n_B,) into A's base faces, barycentric (n_B, 3)): the map B -> A of the
     base pair after `rounds` of bone_affine_points and projection (module docstring).
 
@@ -99,7 +100,8 @@ def bone_warped_map(A, B, pairs, base_pair, triangles: np.ndarray, barycentric: 
     rig_A (n_A, m), rig_B (n_B, m): the corresponding bones' weights at the base shapes'
     vertices (any common scale); mass_B (n_B,) vertex areas of B's base shape; rounds, pull
     None: WARP_ROUNDS, RIG_PULL; graph: core.guided_map.SurfaceGraph of A's base shape,
-    welded_B: core.laplacian.weld_mesh of B's, when the caller has them."""
+    welded_B: core.laplacian.weld_mesh of B's, area_A: A's base shape's total_area(), when
+    the caller has them."""
     rounds = WARP_ROUNDS if rounds is None else rounds
     pull = RIG_PULL if pull is None else pull
     from .guided_map import SurfaceGraph, on_faces, per_welded, project_near, walk_to_nearest
@@ -119,7 +121,7 @@ def bone_warped_map(A, B, pairs, base_pair, triangles: np.ndarray, barycentric: 
     space_A = np.concatenate([sw, scale * rig_A[g.rep]], axis=1)
     weld_of = g.weld
     for _ in range(rounds):
-        stack_B = aligned_stack(A, B, pairs, (ia, ib), np.arange(len(tri)), (tri, bary), mass_B)
+        stack_B = aligned_stack(A, B, pairs, (ia, ib), np.arange(len(tri)), (tri, bary), mass_B, area_A)
         images = on_faces(mA.faces, tri, bary, stack_A)  # one einsum's numbers, in chunks side by side
         X = np.concatenate([bone_affine_points(stack_B, images, dominant, mass_B), scale * rig_B], axis=1)
         start = weld_of[mA.faces[tri, np.argmax(bary, axis=1)]]

@@ -58,9 +58,10 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
     report(progress, POINTMAP, 0.0)
     pairs = list(match.matches) if pairs is None else list(pairs)
     use = [pairs[i] for i in frames_used(len(pairs))]
-    stack_A = pa.stacked_positions(A, [a for a, _ in use], ia)
+    area_A = mA.total_area()  # the stacked space's scale, asked for five times below
+    stack_A = pa.stacked_positions(A, [a for a, _ in use], ia, area_A)
     stack_B = pa.aligned_stack(A, B, use, (ia, ib), sub, vertices_as_points(T, mA.faces, mA.n_vertices),
-                               massB[sub])
+                               massB[sub], area_A)
     extra = None
     if gm.uses_positions(da.basis.operator.welded, db.basis.operator.welded, "rig" in guides.names):
         extra = (stack_A, stack_B, gm.POSITION_WEIGHT * np.sqrt(gm.K_INIT))
@@ -79,8 +80,8 @@ def guided_base_map(A: Collection, B: Collection, match, settings: MethodSetting
                                      smoothing=smoothing)
         if guard is not None and bone_warp.WARP_ROUNDS > 0:
             tri, bc = bone_warp.bone_warped_map(A, B, use, (ia, ib), tri, bc, stack_A, massB, eA[:, guard],
-                                                eB[:, guard], graph=g, welded_B=wB)
-        stack_B = pa.aligned_stack(A, B, use, (ia, ib), np.arange(mB.n_vertices), (tri, bc), massB)
+                                                eB[:, guard], graph=g, welded_B=wB, area_A=area_A)
+        stack_B = pa.aligned_stack(A, B, use, (ia, ib), np.arange(mB.n_vertices), (tri, bc), massB, area_A)
         tri, bc, _ = pa.fix_mirrored_pieces(mA, mB, tri, bc, stack_A, stack_B, welded_A=da.basis.operator.welded,
                                             welded_B=wB)
         # a point on an edge or vertex of A named by a rule rounding does not move (core.triangle_naming)

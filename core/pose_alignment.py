@@ -32,11 +32,11 @@ MIN_FLATNESS = 0.15  # smallest / largest spread of a piece for its handedness t
 FLAT_IMAGES = 1e-9  # is_mirrored: a cross-covariance's smallest / largest singular value below this: flat images
 
 
-def stacked_positions(col: Collection, shapes, base: int) -> np.ndarray:
+def stacked_positions(col: Collection, shapes, base: int, area: float | None = None) -> np.ndarray:
     """(n_base, 3 len(shapes)): the positions of `shapes` of col read at the vertices of
     col.shapes[base] (through the intra-maps), each centred and divided by sqrt(area) of
-    the base shape, side by side."""
-    s = np.sqrt(max(col.shapes[base].total_area(), 1e-300))
+    the base shape (area: its total_area() when the caller has it), side by side."""
+    s = np.sqrt(max(col.shapes[base].total_area() if area is None else area, 1e-300))
     cols = []
     for i in shapes:
         x = col.shapes[int(i)].vertices[col.map_between(base, int(i))]
@@ -57,16 +57,17 @@ def proper_similarity(X: np.ndarray, Y: np.ndarray, w: np.ndarray) -> tuple[floa
 
 
 def aligned_stack(A: Collection, B: Collection, pairs, base_pair, rows_B: np.ndarray, images: np.ndarray,
-                  weights: np.ndarray) -> np.ndarray:
+                  weights: np.ndarray, area_A: float | None = None) -> np.ndarray:
     """(n_B, 3 len(pairs)): B's base vertices in A's stacked space (stacked_positions of A's
     shapes [a for a, _ in pairs]): for each pair (a, b), B's shape b moved by the proper
     similarity that carries its vertices rows_B (m,) onto their images on A's shape a,
     given as barycentric combinations `images` = (triangles (m,), barycentric (m, 3)) of
-    A's base faces, weighted by `weights` (m,)."""
+    A's base faces, weighted by `weights` (m,); area_A: A's base shape's total_area() when
+    the caller has it (the guided map asks five times)."""
     ia, ib = (int(x) for x in base_pair)
     tri, bary = images
     faces = A.shapes[ia].faces[tri]
-    s0 = np.sqrt(max(A.shapes[ia].total_area(), 1e-300))
+    s0 = np.sqrt(max(A.shapes[ia].total_area() if area_A is None else area_A, 1e-300))
 
     def moved(pair):  # one pair's columns (the pairs side by side: core.threads)
         a, b = (int(x) for x in pair)
