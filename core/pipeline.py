@@ -91,7 +91,7 @@ def captured_warnings():
 
 
 def _eigenbasis_seconds(cache: SpectralCache) -> float:
-    return float(cache.stats["laplacian_s"] + cache.stats["eigenbasis_s"])
+    return cache.build_seconds()
 
 
 def stage_times(match: MatchResult, corr: CorrespondenceResult, eigenbases_s: float) -> dict:

@@ -189,6 +189,7 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
         if m.deferred is not None and own and prefetch and prefetch[0] is not None:
             while not (prefetch[0].done() or own[0].done(0.01)):  # a core is free once one of them is in
                 pass
+            cache.count("eigenbasis_s", time.perf_counter() - t0)  # waited for the full bases
             m.deferred.start()  # the certificate on it (core.pipeline builds the dense map meanwhile)
         for b in own:
             b.into(cache)

@@ -133,6 +133,13 @@ class SpectralCache:
                 self._siblings[kind] = SpectralCache(kind, self.directory)
             return self._siblings[kind]
 
+    def build_seconds(self) -> float:
+        """Seconds spent building (or waiting for) Laplacians and eigenbases, this cache's and
+        its siblings' (the proxies' operators live in a sibling: core.proxy)."""
+        with self._stats_lock:
+            caches = [self] + list(self._siblings.values())
+        return float(sum(c.stats["laplacian_s"] + c.stats["eigenbasis_s"] for c in caches))
+
     def count(self, name: str, value) -> None:
         """stats[name] += value, safe from several threads (core.threads.side_by_side builds A's
         and B's operators and bases at once; a bare += could lose one of two updates)."""

@@ -47,7 +47,8 @@ _idle: list["WarmWorker"] = []  # started, not running a job
 def serve(solver: bool) -> int:
     """In a worker process: import what the jobs need (cvxpy too when `solver`), then run the
     jobs read from stdin, one JSON line each, answering "ok" or "error ..." on stdout (what
-    anything else prints goes to stderr, so no stray line is read as an answer)."""
+    anything else prints goes to stderr, so no stray line is read as an answer). Ends the
+    process (exit status 0) when stdin closes; does not return."""
     answers = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
     sys.stdout = sys.stderr
@@ -81,7 +82,13 @@ def serve(solver: bool) -> int:
         except Exception as exc:  # the caller does the work itself
             answer = "error " + " ".join(f"{type(exc).__name__}: {exc}".split())
         print(answer, file=answers, flush=True)
-    return 0
+    # stdin closed: every answer is written and flushed, and nothing is left to clean up (the
+    # jobs' files belong to the caller), so skip the interpreter's teardown, which frees every
+    # module of scipy and cvxpy one by one (~0.25 s of a core per worker, while the batch
+    # writes its UVs back)
+    answers.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _certify_files(inputs: str, outputs: str) -> None:
