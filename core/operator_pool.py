@@ -459,12 +459,8 @@ def build_operators(meshes: list[Mesh], kind: str = "auto", workers: int | None 
                         proc.kill()
                         proc.wait()
                 for k, i in enumerate(share):
-                    out = folder / f"{tag}_{k}.npz"
-                    if proc is not None and proc.returncode == 0 and out.is_file():
-                        with np.load(out) as z:
-                            ops[i] = unpack(z)
-                    else:  # the worker failed: build here (a bad mesh raises its own error here)
-                        ops[i] = laplace_operator(meshes[i], kind=kind)
+                    written = proc is not None and proc.returncode == 0
+                    ops[i] = _written_or_built(folder / f"{tag}_{k}.npz" if written else None, meshes[i], kind)
                     done += 1
                     report(progress, stage, done / n)
         finally:
@@ -473,6 +469,15 @@ def build_operators(meshes: list[Mesh], kind: str = "auto", workers: int | None 
                     proc.kill()
                     proc.wait()
     return ops
+
+
+def _written_or_built(out: Path | None, mesh: Mesh, kind: str) -> LaplaceOperator:
+    """The operator a worker wrote to `out` (a pack() npz), or, when there is none (None or no
+    file: the worker failed), mesh's built here (a bad mesh raises its own error here)."""
+    if out is not None and out.is_file():
+        with np.load(out) as z:
+            return unpack(z)
+    return laplace_operator(mesh, kind=kind)
 
 
 def _claimed_operators(meshes: list[Mesh], kind: str, n_workers: int, progress, stage: str) -> list[LaplaceOperator]:
@@ -519,13 +524,9 @@ def _claimed_operators(meshes: list[Mesh], kind: str, n_workers: int, progress, 
                 except subprocess.TimeoutExpired:
                     job.kill()
             for i in range(n):
-                if ops[i] is None:
+                if ops[i] is None:  # (a worker's file is written, then renamed: complete)
                     out = [folder / f"{tag}_{i}.npz" for tag, _ in jobs if (folder / f"{tag}_{i}.npz").is_file()]
-                    if out:  # (written, then renamed: complete)
-                        with np.load(out[0]) as z:
-                            ops[i] = unpack(z)
-                    else:  # its worker failed: built here (a bad mesh raises its own error here)
-                        ops[i] = laplace_operator(meshes[i], kind=kind)
+                    ops[i] = _written_or_built(out[0] if out else None, meshes[i], kind)
                     done += 1
                     report(progress, stage, done / n)
         finally:
