@@ -38,14 +38,17 @@ RIG_PULL = 0.2  # weight of the rig's weights in the projection space (relative 
 
 
 def _affine_fit(X1: np.ndarray, Y: np.ndarray, w: np.ndarray, prior: np.ndarray | None, ridge: float) -> np.ndarray:
-    """(4, 3) T minimising sum_i w_i |X1_i T - Y_i|^2 + ridge-weighted |T - prior| (X1 (n, 4)
-    homogeneous points); a small isotropic ridge keeps a flat or tiny region well posed."""
-    M = (X1 * w[:, None]).T @ X1
-    r = (X1 * w[:, None]).T @ Y
+    """(..., 4, 3) T minimising sum_i w_i |X1_i T - Y_i|^2 + ridge-weighted |T - prior| (X1
+    (..., n, 4) homogeneous points, Y (..., n, 3), w (n,), prior (..., 4, 3)); a small isotropic
+    ridge keeps a flat or tiny region well posed. A stack (leading axis) is fitted matrix by
+    matrix: numpy's stacked matmul and solve give each the numbers of its own call."""
+    Xt = np.swapaxes(X1 * w[:, None], -1, -2)
+    M = Xt @ X1
+    r = Xt @ Y
+    tr = np.maximum(np.trace(M, axis1=-2, axis2=-1), 1e-300)[..., None, None]
     if prior is None:
-        reg = 1e-9 * max(np.trace(M), 1e-300) * np.eye(4)
-        return np.linalg.solve(M + reg, r)
-    reg = ridge * M + 1e-3 * max(np.trace(M), 1e-300) / 4 * np.eye(4)
+        return np.linalg.solve(M + 1e-9 * tr * np.eye(4), r)
+    reg = ridge * M + 1e-3 * tr / 4 * np.eye(4)
     return np.linalg.solve(M + reg, r + reg @ prior)
 
 
@@ -56,32 +59,24 @@ def bone_affine_points(stack_B: np.ndarray, images: np.ndarray, dominant_B: np.n
     stack_B (n_B, 3q): B's vertices in A's stacked space; images (n_B, 3q): their current
     images on A there; dominant_B (n_B,): each vertex's dominant bone (-1: none, the vertex
     keeps its image); mass_B (n_B,): vertex areas (the fit's weights); ridge None: WARP_RIDGE.
-    Each bone's rows are gathered once and its poses fitted in stacked calls (the numbers of
-    _affine_fit pose by pose, bit for bit: numpy's stacked matmul, solve and det treat each
-    matrix of a stack alone; X Bot -> Y Bot's 53 bones x 12 poses x 3 rounds were 1908 calls)."""
+    Each bone's rows are gathered once and its poses fitted in one stacked _affine_fit (the
+    numbers of a fit pose by pose, bit for bit; X Bot -> Y Bot's 53 bones x 12 poses x 3 rounds
+    were 1908 calls)."""
     ridge = WARP_RIDGE if ridge is None else ridge
     n, q3 = stack_B.shape
     q = q3 // 3
     out = np.array(images, float)
     w = np.asarray(mass_B, float)
     ones = np.ones(n)
-    G = [_affine_fit(np.column_stack([stack_B[:, 3 * p:3 * p + 3], ones]), images[:, 3 * p:3 * p + 3], w, None, 0.0)
-         for p in range(q)]
-    eye = np.eye(4)
+    G = np.stack([_affine_fit(np.column_stack([stack_B[:, 3 * p:3 * p + 3], ones]), images[:, 3 * p:3 * p + 3], w,
+                              None, 0.0) for p in range(q)])  # (q, 4, 3): each pose's global fit, the bones' prior
     for j in np.unique(dominant_B[dominant_B >= 0]):
         v = np.flatnonzero(dominant_B == j)
         X1 = np.empty((q, len(v), 4))  # the bone's homogeneous points, pose by pose (each a C-ordered block)
         X1[:, :, :3] = stack_B[v].reshape(len(v), q, 3).transpose(1, 0, 2)
         X1[:, :, 3] = 1.0
         Y = np.ascontiguousarray(images[v].reshape(len(v), q, 3).transpose(1, 0, 2))
-        Xw = X1 * w[v][None, :, None]
-        Xt = Xw.transpose(0, 2, 1)
-        M = Xt @ X1
-        reg = ridge * M + (1e-3 * np.maximum(np.trace(M, axis1=1, axis2=2), 1e-300) / 4)[:, None, None] * eye
-        rhs = Xt @ Y
-        for p in range(q):
-            rhs[p] += reg[p] @ G[p]
-        T = np.linalg.solve(M + reg, rhs)
+        T = _affine_fit(X1, Y, w[v], G, ridge)
         proper = ~(np.linalg.det(T[:, :3]) <= 0)  # a mirroring fit would flip the bone's texture: its images stay
         for p in np.flatnonzero(proper):
             out[v, 3 * p:3 * p + 3] = X1[p] @ T[p]
