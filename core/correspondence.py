@@ -292,8 +292,7 @@ def _correspond(A: Collection, B: Collection, match, settings: MethodSettings | 
     timings["intermap"] = t_guides + timings["intermap_solve"] + timings["icp"] + timings["zoomout"]
     if match is not match0:  # re-based on a matched pair: its shape differences were computed here
         timings["shape_differences"] = t_rebase
-        timings["laplacians"] = cache.stats["laplacian_s"] - stats0["laplacian_s"]
-        timings["eigenbases"] = cache.stats["eigenbasis_s"] - stats0["eigenbasis_s"]
+        timings.update(cache.built_since(stats0))
     if settings.refine == "rhm":
         t0 = time.perf_counter()
         pm = refine_with_rhm(mA, mB, pm, cache, settings, progress, ia, ib)

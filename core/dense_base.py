@@ -156,9 +156,7 @@ def own_base(A: Collection, B: Collection, match, settings, cache, build, on_bas
         else:
             stats0 = dict(cache.stats)
             m = rebased(A, B, match, p, settings, cache)
-            for k, v in (("shape_differences", time.perf_counter() - t0),
-                         ("laplacians", cache.stats["laplacian_s"] - stats0["laplacian_s"]),
-                         ("eigenbases", cache.stats["eigenbasis_s"] - stats0["eigenbasis_s"])):
+            for k, v in {"shape_differences": time.perf_counter() - t0, **cache.built_since(stats0)}.items():
                 timings[k] = timings.get(k, 0.0) + v
         res = build(m)
         pm = res.base_map

@@ -287,7 +287,7 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         on_base(final_base)
     if not (certify and chosen.P.shape[1] == chosen.Q.shape[1]):
         return _result(A, B, settings, kinds, swap, final_base, chosen, als, history, timings,
-                       _built_seconds(cache, stats0), diffs)
+                       cache.built_since(stats0), diffs)
     job = certificate_job(chosen.P, chosen.Q) if defer_certificate else None
     if job is None:
         t0 = time.perf_counter()
@@ -296,9 +296,9 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
         report(progress, "certificate (PM-SDP)", 1.0)
         timings["certificate"] = time.perf_counter() - t0
         return _result(A, B, settings, kinds, swap, final_base, chosen, als, history, timings,
-                       _built_seconds(cache, stats0), diffs)
+                       cache.built_since(stats0), diffs)
     report(progress, "certificate (PM-SDP)", 0.0)
-    built = _built_seconds(cache, stats0)
+    built = cache.built_since(stats0)
     early = _result(A, B, settings, kinds, swap, final_base, chosen, als, history, timings, built, diffs)
 
     def finish() -> MatchResult:
@@ -311,12 +311,6 @@ def match_collections(A: Collection, B: Collection, settings: MethodSettings | N
 
     early.deferred = DeferredCertificate(job, finish)
     return early
-
-
-def _built_seconds(cache: SpectralCache, stats0: dict) -> dict:
-    """{laplacians, eigenbases}: the cache's seconds spent building them since stats0."""
-    return {"laplacians": cache.stats["laplacian_s"] - stats0["laplacian_s"],
-            "eigenbases": cache.stats["eigenbasis_s"] - stats0["eigenbasis_s"]}
 
 
 def _result(A: Collection, B: Collection, settings: MethodSettings, kinds: list[str], swap: bool,

@@ -211,8 +211,7 @@ def match_with_proxies(A: Collection, B: Collection, settings: MethodSettings | 
             m.deferred.cancel()
         raise
     t_lift = time.perf_counter() - t0
-    built = {"laplacians": cache.stats["laplacian_s"] - stats0["laplacian_s"],
-             "eigenbases": cache.stats["eigenbasis_s"] - stats0["eigenbasis_s"]}
+    built = cache.built_since(stats0)
     sizes = ", ".join(f"{col.name} {col.shapes[0].n_vertices} -> {p.collection.shapes[0].n_vertices}"
                       for col, p in ((A, pa), (B, pb)) if p is not None)
     note = (f"matched on decimated proxies ({sizes} vertices, core.proxy); "

@@ -140,6 +140,14 @@ class SpectralCache:
             caches = [self] + list(self._siblings.values())
         return float(sum(c.stats["laplacian_s"] + c.stats["eigenbasis_s"] for c in caches))
 
+    def built_since(self, stats0: dict) -> dict:
+        """{"laplacians", "eigenbases"}: this cache's seconds spent building (or waiting for)
+        them since stats0 (a copy of `stats` taken before): the timers' parts the stages report
+        apart (core.pipeline.stage_times)."""
+        with self._stats_lock:
+            return {"laplacians": self.stats["laplacian_s"] - stats0["laplacian_s"],
+                    "eigenbases": self.stats["eigenbasis_s"] - stats0["eigenbasis_s"]}
+
     def count(self, name: str, value) -> None:
         """stats[name] += value, safe from several threads (core.threads.side_by_side builds A's
         and B's operators and bases at once; a bare += could lose one of two updates)."""

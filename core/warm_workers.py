@@ -30,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -115,8 +116,6 @@ class WarmWorker:
         """The worker's next line (None: it ended); subprocess.TimeoutExpired after timeout s
         (0: only what has arrived; where select cannot wait on a pipe (Windows) a timeout
         of 0 raises at once and any other waits for the line)."""
-        import time
-
         fd = self.proc.stdout.fileno()
         end = None if timeout is None else time.perf_counter() + timeout
         while b"\n" not in self._buf:
@@ -197,8 +196,6 @@ class WarmJob:
         return self.returncode
 
     def wait(self, timeout: float | None = None):
-        import time
-
         end = None if timeout is None else time.perf_counter() + timeout
         while self.returncode is None:
             self._next(None if end is None else max(end - time.perf_counter(), 0.0))
@@ -295,8 +292,6 @@ class CertificateJob:
         self._code, self._t0, self.seconds = None, 0.0, None
 
     def start(self) -> "CertificateJob":
-        import time
-
         if self._job is not None or self._worker is None:
             return self
         self._tmp = tempfile.TemporaryDirectory(prefix="shapecoll_cert_")
@@ -309,8 +304,6 @@ class CertificateJob:
         return self
 
     def _wait(self) -> None:
-        import time
-
         try:
             self._code = self._job.wait()
         except BaseException:
@@ -318,8 +311,6 @@ class CertificateJob:
         self.seconds = time.perf_counter() - self._t0
 
     def result(self):
-        import time
-
         from .procrustes import ProcrustesResult, procrustes_match
 
         self.start()
